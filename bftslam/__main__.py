@@ -1,0 +1,7 @@
+"""``python -m bftslam``."""
+
+import sys
+
+from bftslam.cli import main
+
+sys.exit(main())

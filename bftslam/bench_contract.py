@@ -1,0 +1,71 @@
+"""Contract benchmarks: incremental vs thesis-style reference, and replay throughput."""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from bftslam.commands.contract import read_proposals, replay
+from bftslam.workloads import random_meetings
+from contracts import ContractParams, LoopClosureContract
+
+
+def bench_incremental_vs_reference(n: int = 2000) -> dict[str, Any]:
+    """Time both contracts on the same ``n`` proposals (64 robots, 50 scenes, 2 Byzantines)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from tests.contracts.reference_contract import ReferenceContract
+
+    proposals = random_meetings(n, robots=64, scenes=50, seed=1, byzantine=frozenset({62, 63}))
+    params = ContractParams()
+    robots = list(range(64))
+    start = time.perf_counter()
+    fast = LoopClosureContract(params, robots)
+    for p in proposals:
+        fast.propose(p)
+    fast_s = time.perf_counter() - start
+    start = time.perf_counter()
+    slow = ReferenceContract(params, robots)
+    for p in proposals:
+        slow.propose(p)
+    slow_s = time.perf_counter() - start
+    agree = [r.status.value for r in fast.records] == [r.status for r in slow.records]
+    return {
+        "proposals": n,
+        "incremental_s": fast_s,
+        "reference_s": slow_s,
+        "speedup": slow_s / fast_s,
+        "outcomes_agree": agree,
+        "triangles": len(fast.triangles),
+    }
+
+
+def bench_replay_throughput(n: int = 100_000, covariance: bool = True) -> dict[str, Any]:
+    """End-to-end ``contract replay`` (parse JSON lines + contract) over 64 robots, 50 scenes.
+
+    100,000 meetings of 64 robots at 50 scenes is nearly every pair at every scene (capacity
+    100,800): the densest case, with about 5 triangles closed per proposal.
+    """
+    proposals = random_meetings(n, robots=64, scenes=50, seed=2)
+    if not covariance:
+        proposals = [replace(p, covariance=None) for p in proposals]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "proposals.jsonl"
+        path.write_text("".join(json.dumps(p.to_dict()) + "\n" for p in proposals))
+        start = time.perf_counter()
+        result = replay(read_proposals(str(path)), ContractParams())
+        json.dumps(result)
+        elapsed = time.perf_counter() - start
+    validated = sum(1 for lc in result["loop_closures"] if lc["status"] == "validated")
+    return {
+        "proposals": n,
+        "covariance": covariance,
+        "seconds": elapsed,
+        "per_second": n / elapsed,
+        "validated": validated,
+        "triangles": len(result["triangles"]),
+    }

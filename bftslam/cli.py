@@ -1,0 +1,57 @@
+"""The ``bftslam`` command line: one subcommand module per topic under ``bftslam.commands``.
+
+Each command module exposes ``register(subparsers)`` which adds its parser and sets
+``func(args) -> int`` as the handler. Errors meant for the user are raised as ``CliError``
+and printed as one line ``bftslam: error: ...`` with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from bftslam.errors import CliError
+
+COMMAND_MODULES = (
+    "bftslam.commands.contract",
+    "bftslam.commands.keygen",
+    "bftslam.commands.genesis",
+    "bftslam.commands.ledger",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the top-level parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="bftslam",
+        description="Byzantine fault-tolerant collaborative SLAM for robot swarms.",
+    )
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code = args.func(args)
+    except CliError as exc:
+        print(f"bftslam: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        # The reader went away (e.g. ``| head``); not an error of ours.
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print("bftslam: interrupted", file=sys.stderr)
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

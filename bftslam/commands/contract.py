@@ -1,0 +1,139 @@
+"""``bftslam contract replay FILE.jsonl``: run the contract offline over recorded proposals."""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import sys
+from typing import Any
+
+from bftslam.errors import CliError
+from contracts import (
+    ContractError,
+    ContractParams,
+    InvalidProposal,
+    LoopClosureContract,
+    LoopClosureProposal,
+)
+
+
+def add_contract_param_flags(parser: argparse.ArgumentParser) -> None:
+    """Add one flag per contract parameter, defaulting to ``ContractParams()``."""
+    d = ContractParams()
+    parser.add_argument("--security-threshold", type=int, default=d.security_threshold)
+    parser.add_argument(
+        "--translation-tolerance",
+        type=float,
+        default=d.translation_tolerance,
+        help="metres (default %(default)s)",
+    )
+    parser.add_argument(
+        "--rotation-tolerance",
+        type=float,
+        default=d.rotation_tolerance,
+        help="radians (default %(default)s)",
+    )
+    parser.add_argument(
+        "--chi2-threshold",
+        type=float,
+        default=d.chi2_threshold,
+        help="chi-square gate when covariances are given; 0 disables",
+    )
+    parser.add_argument("--initial-balance", type=int, default=d.initial_balance)
+    parser.add_argument("--stake", type=int, default=d.stake)
+    parser.add_argument("--reward", type=int, default=d.reward)
+
+
+def contract_params_from_args(args: argparse.Namespace) -> ContractParams:
+    """Build ``ContractParams`` from the flags of ``add_contract_param_flags``."""
+    try:
+        return ContractParams(
+            security_threshold=args.security_threshold,
+            translation_tolerance=args.translation_tolerance,
+            rotation_tolerance=args.rotation_tolerance,
+            chi2_threshold=args.chi2_threshold,
+            initial_balance=args.initial_balance,
+            stake=args.stake,
+            reward=args.reward,
+        )
+    except ContractError as exc:
+        raise CliError(f"invalid contract parameter: {exc}") from exc
+
+
+def register(subparsers: Any) -> None:
+    """Add ``contract replay``."""
+    contract = subparsers.add_parser("contract", help="run the loop-closure contract offline")
+    sub = contract.add_subparsers(dest="contract_command", required=True, metavar="ACTION")
+    replay = sub.add_parser(
+        "replay",
+        help="replay proposals from a JSON-lines file and print the outcome as JSON",
+        description="Each line is one proposal: {scene, sender, sender_keyframe, receiver, "
+        "receiver_keyframe, transform: [dx, dy, dtheta]} and optionally covariance (3x3), "
+        "sender_pose, receiver_pose, descriptor. Accounts are the robots named in the file.",
+    )
+    replay.add_argument("file", help="JSON-lines file, '-' for standard input")
+    add_contract_param_flags(replay)
+    replay.set_defaults(func=run_replay)
+
+
+def read_proposals(path: str) -> list[LoopClosureProposal]:
+    """Parse a JSON-lines file; raise ``CliError`` naming the first malformed line."""
+    try:
+        stream = sys.stdin if path == "-" else open(path, encoding="utf-8")  # noqa: SIM115
+    except OSError as exc:
+        raise CliError(f"{path}: cannot read: {exc.strerror}") from exc
+    proposals = []
+    with stream:
+        try:
+            for number, line in enumerate(stream, start=1):
+                if not line.strip():
+                    continue
+                try:
+                    proposals.append(LoopClosureProposal.from_dict(json.loads(line)))
+                except json.JSONDecodeError as exc:
+                    raise CliError(f"{path}: line {number}: invalid JSON: {exc.msg}") from exc
+                except InvalidProposal as exc:
+                    raise CliError(f"{path}: line {number}: {exc}") from exc
+        except UnicodeDecodeError as exc:
+            raise CliError(f"{path}: not UTF-8 text") from exc
+    return proposals
+
+
+def replay(proposals: list[LoopClosureProposal], params: ContractParams) -> dict[str, Any]:
+    """Run the contract over ``proposals`` and return the JSON-ready outcome."""
+    accounts = sorted({p.sender for p in proposals} | {p.receiver for p in proposals})
+    contract = LoopClosureContract(params, accounts)
+    # The contract allocates many small containers but no reference cycles: pausing the cyclic
+    # collector saves its repeated full scans of the growing state (about 20 % of the time).
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for proposal in proposals:
+            contract.propose(proposal)
+    finally:
+        if was_enabled:
+            gc.enable()
+    return {
+        "loop_closures": [
+            {
+                "index": r.index,
+                "status": r.status.value,
+                "security_level": r.security_level,
+                "reason": r.reason.value if r.reason else None,
+            }
+            for r in contract.records
+        ],
+        "triangles": [list(t) for t in contract.triangles],
+        "reputation": {str(k): v for k, v in contract.reputation.items()},
+        "balances": {str(k): v for k, v in contract.balances.items()},
+    }
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Handler of ``contract replay``."""
+    params = contract_params_from_args(args)
+    result = replay(read_proposals(args.file), params)
+    json.dump(result, sys.stdout, separators=(",", ":"))
+    sys.stdout.write("\n")
+    return 0

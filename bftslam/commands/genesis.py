@@ -1,0 +1,114 @@
+"""``bftslam genesis``: write a swarm's genesis file from key files or dev keys."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from bftslam.errors import CliError
+from contracts import ContractError, ContractParams
+from node import crypto
+from node.errors import GenesisError, KeyFileError
+from node.genesis import Genesis, save_genesis
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``genesis`` subcommand."""
+    p = subparsers.add_parser("genesis", help="write a genesis file")
+    p.add_argument("--out", required=True, help="genesis JSON file to write")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--keys", nargs="+", metavar="KEY.json", help="authority key files")
+    src.add_argument("--robots", type=int, metavar="N", help="N robots with INSECURE dev keys")
+    p.add_argument("--keys-dir", help="with --robots: where to write the dev key files")
+    p.add_argument("--swarm", default="dev", help="swarm id (default: dev)")
+    p.add_argument("--block-period", type=float, default=5.0, metavar="S")
+    p.add_argument(
+        "--signer-limit",
+        type=int,
+        default=0,
+        metavar="L",
+        help="sign at most one of L consecutive blocks (default floor(N/2)+1)",
+    )
+    p.add_argument("--out-of-turn-delay", type=float, default=1.0, metavar="S")
+    p.add_argument("--genesis-time", type=float, default=0.0, metavar="S")
+    group = p.add_argument_group("contract parameters")
+    for f in fields(ContractParams):
+        kind = int if f.type in (int, "int") else float
+        group.add_argument(
+            "--" + f.name.replace("_", "-"), type=kind, default=None, dest="cp_" + f.name
+        )
+    p.set_defaults(func=run)
+
+
+def _contract_params(args: argparse.Namespace) -> ContractParams:
+    values = {
+        f.name: getattr(args, "cp_" + f.name)
+        for f in fields(ContractParams)
+        if getattr(args, "cp_" + f.name) is not None
+    }
+    try:
+        return ContractParams(**values)
+    except ContractError as exc:
+        raise CliError(f"contract parameters: {exc}") from exc
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build, validate and write the genesis; print its hash."""
+    params = _contract_params(args)
+    authorities: list[tuple[int, bytes]] = []
+    if args.robots is not None:
+        if not 1 <= args.robots <= 1024:
+            raise CliError(f"--robots must be in 1..1024, got {args.robots}")
+        keys_dir = Path(args.keys_dir) if args.keys_dir else None
+        if keys_dir is not None:
+            try:
+                keys_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise CliError(f"{keys_dir}: cannot create: {exc.strerror or exc}") from exc
+        for robot in range(args.robots):
+            seed = crypto.dev_key(robot)
+            key = crypto.make_key_file(robot, seed, insecure_dev_key=True)
+            authorities.append((robot, key.public_key))
+            if keys_dir is not None:
+                path = keys_dir / f"robot-{robot}.json"
+                try:
+                    crypto.save_key_file(path, key)
+                except OSError as exc:
+                    raise CliError(f"{path}: cannot write: {exc.strerror or exc}") from exc
+        print(
+            "warning: INSECURE dev keys (derivable by anyone); for tests and simulations only",
+            file=sys.stderr,
+        )
+    else:
+        if args.keys_dir:
+            raise CliError("--keys-dir is only used with --robots")
+        for path in args.keys:
+            try:
+                key = crypto.load_key_file(path)
+            except KeyFileError as exc:
+                raise CliError(str(exc)) from exc
+            authorities.append((key.robot, key.public_key))
+    try:
+        genesis = Genesis(
+            swarm=args.swarm,
+            authorities=tuple(authorities),
+            contract_params=params,
+            block_period_s=args.block_period,
+            signer_limit=args.signer_limit,
+            out_of_turn_delay_s=args.out_of_turn_delay,
+            genesis_time=args.genesis_time,
+        )
+    except GenesisError as exc:
+        raise CliError(f"genesis: {exc}") from exc
+    try:
+        save_genesis(args.out, genesis)
+    except OSError as exc:
+        raise CliError(f"{args.out}: cannot write: {exc.strerror or exc}") from exc
+    print(
+        f"genesis {genesis.genesis_hash.hex()[:16]}: swarm {genesis.swarm!r}, "
+        f"{genesis.n} authorities, signer limit {genesis.signer_limit} -> {args.out}"
+    )
+    return 0

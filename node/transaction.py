@@ -1,0 +1,156 @@
+"""Signed transactions.
+
+Encoding (big-endian)::
+
+    magic 0x54 "T" u8 | version u8 = 1 | kind u8 | chain_id 32 | sender u16 | nonce u64 |
+    payload bytes(u32 length) | signature 64
+
+``signing_bytes()`` is the same without the trailing signature; ``tx_id = sha256(signing_bytes)``
+(so a signature malleation cannot change the id).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from functools import cached_property
+
+from contracts import LoopClosureProposal
+from node import crypto
+from node.codec import Reader, Writer, decode_proposal, encode_proposal
+from node.errors import DecodeError, InvalidTransaction
+from node.genesis import Genesis
+
+MAGIC_TX = 0x54
+TX_VERSION = 1
+HASH_SIZE = 32
+MAX_NONCE = 2**64 - 1
+DEFAULT_MAX_TX_BYTES = 4096
+
+
+class TxKind(IntEnum):
+    """Transaction types; new kinds get new numbers (keyframe commitments, votes, ...)."""
+
+    PROPOSE_LOOP_CLOSURE = 1
+
+
+@dataclass(frozen=True)
+class Transaction:
+    """A signed transaction; ``payload`` format depends on ``kind``."""
+
+    kind: TxKind
+    chain_id: bytes
+    sender: int
+    nonce: int
+    payload: bytes
+    signature: bytes = bytes(64)
+
+    def _write_unsigned(self, w: Writer) -> Writer:
+        w.u8(MAGIC_TX).u8(TX_VERSION).u8(int(self.kind)).fixed(self.chain_id, HASH_SIZE)
+        w.u16(self.sender).u64(self.nonce).bytes_(self.payload, 2**32 - 1)
+        return w
+
+    @cached_property
+    def _signing_bytes(self) -> bytes:
+        return self._write_unsigned(Writer()).getvalue()
+
+    def signing_bytes(self) -> bytes:
+        """Encoding without the signature (what is signed)."""
+        return self._signing_bytes
+
+    @cached_property
+    def tx_id(self) -> bytes:
+        """sha256 of ``signing_bytes()`` (32 bytes)."""
+        return crypto.sha256(self._signing_bytes)
+
+    @cached_property
+    def _encoded(self) -> bytes:
+        return self._signing_bytes + bytes(self.signature)
+
+    def encode(self) -> bytes:
+        """Canonical encoding including the signature."""
+        return self._encoded
+
+    @property
+    def size(self) -> int:
+        """Encoded size in bytes."""
+        return len(self._encoded)
+
+    def signed(self, seed: bytes) -> Transaction:
+        """A copy signed with ``seed``."""
+        return Transaction(
+            self.kind,
+            self.chain_id,
+            self.sender,
+            self.nonce,
+            self.payload,
+            crypto.sign(seed, self.signing_bytes()),
+        )
+
+    def proposal(self) -> LoopClosureProposal:
+        """Decode the payload of a ``PROPOSE_LOOP_CLOSURE`` (``DecodeError`` if malformed)."""
+        if self.kind != TxKind.PROPOSE_LOOP_CLOSURE:
+            raise DecodeError(f"transaction kind {int(self.kind)} has no proposal")
+        return decode_proposal(self.payload)
+
+    @classmethod
+    def decode(cls, data: bytes, max_size: int = DEFAULT_MAX_TX_BYTES) -> Transaction:
+        """Strict inverse of ``encode``; raises only ``DecodeError``."""
+        if not isinstance(data, (bytes, bytearray)):
+            raise DecodeError("expected bytes")
+        if len(data) > max_size:
+            raise DecodeError(f"transaction of {len(data)} bytes exceeds {max_size}")
+        r = Reader(data)
+        r.header(MAGIC_TX, (TX_VERSION,))
+        kind_code = r.u8()
+        try:
+            kind = TxKind(kind_code)
+        except ValueError as exc:
+            raise DecodeError(f"unknown transaction kind {kind_code}") from exc
+        chain_id = r.fixed(HASH_SIZE)
+        sender = r.u16()
+        nonce = r.u64()
+        payload = r.bytes_(max_size)
+        signature = r.fixed(crypto.SIGNATURE_SIZE)
+        r.finish()
+        return cls(kind, chain_id, sender, nonce, payload, signature)
+
+
+def make_proposal_tx(
+    genesis: Genesis, seed: bytes, sender: int, nonce: int, proposal: LoopClosureProposal
+) -> Transaction:
+    """A signed ``PROPOSE_LOOP_CLOSURE`` transaction."""
+    tx = Transaction(
+        TxKind.PROPOSE_LOOP_CLOSURE,
+        genesis.genesis_hash,
+        sender,
+        nonce,
+        encode_proposal(proposal),
+    )
+    return tx.signed(seed)
+
+
+def verify_transaction(genesis: Genesis, tx: Transaction) -> None:
+    """Stateless checks; raise ``InvalidTransaction`` with a reason code.
+
+    Checks, in order: chain id, size, sender is an authority, signature, payload decodes (and
+    validates), proposal sender equals tx sender. Nonces are checked against state elsewhere.
+    """
+    if tx.chain_id != genesis.genesis_hash:
+        raise InvalidTransaction("wrong_chain")
+    if tx.size > genesis.max_tx_bytes:
+        raise InvalidTransaction("too_large", f"{tx.size} bytes")
+    key = genesis.public_key(tx.sender)
+    if key is None:
+        raise InvalidTransaction("unknown_sender", f"robot {tx.sender}")
+    if not crypto.verify(key, tx.signing_bytes(), tx.signature):
+        raise InvalidTransaction("bad_signature")
+    if tx.kind == TxKind.PROPOSE_LOOP_CLOSURE:
+        try:
+            proposal = tx.proposal()
+        except DecodeError as exc:
+            raise InvalidTransaction("bad_payload", str(exc)) from exc
+        if proposal.sender != tx.sender:
+            raise InvalidTransaction("sender_mismatch")
+    else:  # pragma: no cover - no other kind exists yet
+        raise InvalidTransaction("unknown_kind")
