@@ -34,8 +34,10 @@ def run_all(quick: bool = False) -> tuple[list[tuple[str, str, str, str]], dict[
     steps: list[tuple[str, Callable[[], dict[str, Any]]]] = [
         ("contract_speedup", lambda: bench_incremental_vs_reference(500 if quick else 2000)),
         ("replay", lambda: bench_replay_throughput(10_000 if quick else 100_000)),
-        ("replay_no_covariance",
-         lambda: bench_replay_throughput(10_000 if quick else 100_000, covariance=False)),
+        (
+            "replay_no_covariance",
+            lambda: bench_replay_throughput(10_000 if quick else 100_000, covariance=False),
+        ),
         ("ed25519", lambda: bench_signature_verification(200 if quick else 500)),
         ("pgo", lambda: bench_pgo(robots=8, keyframes=150 if quick else 600)),
     ]
@@ -44,20 +46,40 @@ def run_all(quick: bool = False) -> tuple[list[tuple[str, str, str, str]], dict[
         with console.status(f"benchmark: {name}"):
             raw[name] = step()
     c = raw["contract_speedup"]
-    rows.append(_row(f"incremental vs reference ({c['proposals']} proposals)",
-                     f"{c['speedup']:.0f}x", ">= 100x", c["speedup"] >= 100))
+    rows.append(
+        _row(
+            f"incremental vs reference ({c['proposals']} proposals)",
+            f"{c['speedup']:.0f}x",
+            ">= 100x",
+            c["speedup"] >= 100,
+        )
+    )
     for key in ("replay", "replay_no_covariance"):
         r = raw[key]
         label = "with" if r["covariance"] else "without"
-        rows.append(_row(f"contract replay, {r['proposals']} proposals {label} covariance",
-                         f"{r['per_second']:,.0f}/s ({r['triangles']:,} triangles)",
-                         ">= 20,000/s", r["per_second"] >= 20_000))
+        rows.append(
+            _row(
+                f"contract replay, {r['proposals']} proposals {label} covariance",
+                f"{r['per_second']:,.0f}/s ({r['triangles']:,} triangles)",
+                ">= 20,000/s",
+                r["per_second"] >= 20_000,
+            )
+        )
     e = raw["ed25519"]
-    rows.append(_row("block verification / raw libsodium verify",
-                     f"{e.get('ratio', float('nan')):.2f}", "share", None))
+    rows.append(
+        _row(
+            "block verification / raw libsodium verify",
+            f"{e.get('ratio', float('nan')):.2f}",
+            "share",
+            None,
+        )
+    )
     p = raw["pgo"]
     rows.append(_row("PGO 8 robots, batch LM", f"{p['batch_lm_s']:.3f} s", "", None))
-    for key, label in (("batch_gnc_s", "PGO batch GNC (TLS)"), ("isam2_total_s", "PGO iSAM2, all updates")):
+    for key, label in (
+        ("batch_gnc_s", "PGO batch GNC (TLS)"),
+        ("isam2_total_s", "PGO iSAM2, all updates"),
+    ):
         if key in p:
             rows.append(_row(label, f"{p[key]:.3f} s", "", None))
     return rows, raw

@@ -19,6 +19,12 @@ COMMAND_MODULES = (
     "bftslam.commands.keygen",
     "bftslam.commands.genesis",
     "bftslam.commands.ledger",
+    "bftslam.commands.router",
+    "bftslam.commands.record",
+    "bftslam.commands.evaluate",
+    "bftslam.commands.node",
+    "bftslam.commands.simulate",
+    "bftslam.commands.swarm",
 )
 
 

@@ -24,6 +24,8 @@ class LedgerState:
         self.nonces: dict[int, int] = dict.fromkeys(genesis.authority_ids, 0)
         self.proposal_txs: list[tuple[bytes, int]] = []
         """Per contract proposal index: ``(tx id, block height)``."""
+        self.validated_at: dict[int, int] = {}
+        """Contract proposal index -> height of the block that validated it (provenance only)."""
 
     def next_nonce(self, sender: int) -> int:
         """Nonce the next transaction of ``sender`` must carry."""
@@ -46,6 +48,8 @@ class LedgerState:
         self.nonces[tx.sender] = expected + 1
         outcome = self.contract.propose(proposal)
         self.proposal_txs.append((tx.tx_id, height))
+        for index in outcome.newly_validated:
+            self.validated_at[index] = height
         return outcome
 
     def copy(self) -> LedgerState:
@@ -54,6 +58,7 @@ class LedgerState:
         other.contract = self.contract.copy()
         other.nonces = dict(self.nonces)
         other.proposal_txs = list(self.proposal_txs)
+        other.validated_at = dict(self.validated_at)
         return other
 
     def state_root(self) -> bytes:

@@ -1,0 +1,93 @@
+"""``bftslam swarm``: the main job, an N-robot swarm on this machine (see ``bftslam.swarm``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from bftslam.swarm import SwarmOptions, run_swarm
+from node.attacks import ATTACK_KINDS
+from node.runtime import MODES
+
+
+def register(subparsers: Any) -> None:
+    """Add ``swarm``."""
+    d = SwarmOptions()
+    p = subparsers.add_parser(
+        "swarm",
+        help="run a whole swarm on this machine (router, recorder, nodes, simulator), "
+        "then evaluate it",
+    )
+    p.add_argument("--robots", type=int, default=d.robots)
+    p.add_argument(
+        "--byzantine",
+        type=int,
+        default=d.byzantine,
+        help="how many robots are Byzantine: the last ids (default %(default)s)",
+    )
+    p.add_argument(
+        "--attack",
+        default=d.attack,
+        help=f"attack of the Byzantine robots: {', '.join(ATTACK_KINDS)} (default %(default)s)",
+    )
+    p.add_argument("--mode", choices=MODES, default=d.mode)
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=d.duration,
+        metavar="S",
+        help="simulated seconds (default %(default)s)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=d.speed,
+        help="simulated seconds per wall second (default %(default)s)",
+    )
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default runs/<date-time>)"
+    )
+    p.add_argument("--scenario", default=d.scenario, help="scenario file or shipped name")
+    p.add_argument(
+        "--signer-limit",
+        type=int,
+        default=None,
+        help="PoA signer limit (default floor(N/2)+1; 1 disables it)",
+    )
+    p.add_argument("--pgo-interval", type=float, default=d.pgo_interval, metavar="S")
+    p.add_argument(
+        "--no-proximity-filter",
+        action="store_true",
+        help="every node hears every other (radio range ignored)",
+    )
+    p.add_argument("--port", type=int, default=8000, help="dashboard port (dashboard issue)")
+    p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``swarm``."""
+    out = args.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    opts = SwarmOptions(
+        robots=args.robots,
+        byzantine=args.byzantine,
+        attack=args.attack,
+        mode=args.mode,
+        duration=args.duration,
+        speed=args.speed,
+        seed=args.seed,
+        out=out,
+        scenario=args.scenario,
+        signer_limit=args.signer_limit,
+        pgo_interval=args.pgo_interval,
+        no_proximity_filter=args.no_proximity_filter,
+    )
+    summary = run_swarm(opts)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    return 0

@@ -1,0 +1,417 @@
+"""``bftslam swarm``: a whole swarm on this machine, one process per service, over Zenoh.
+
+Start order: a Zenoh router on a free loopback port; the recorder; one node per robot (all
+Zenoh clients of the router, explicit endpoints, no multicast scouting); once every node has
+announced itself, the run metadata and then the simulator. The supervisor watches every child:
+one that dies before its time is reported and stops the run with a non-zero exit. At the end of
+``--duration`` (or on Ctrl-C) the nodes are told to finish, and once each has published its
+final map and status they are stopped, then the recorder and the router; the recording is
+evaluated and the headline printed.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from bftslam.errors import CliError
+from node import crypto
+from node.genesis import make_dev_genesis, save_genesis
+from node.keys import Keys
+from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+
+console = Console(stderr=True)
+
+
+@dataclass(frozen=True)
+class SwarmOptions:
+    """Flags of ``bftslam swarm``."""
+
+    robots: int = 8
+    byzantine: int = 2
+    attack: str = "constant:9"
+    mode: str = "secured"
+    duration: float = 2400.0
+    speed: float = 20.0
+    seed: int = 1
+    out: Path = Path("runs/latest")
+    swarm: str = "swarm"
+    scenario: str = "thesis"
+    signer_limit: int | None = None
+    pgo_interval: float = 60.0
+    no_proximity_filter: bool = False
+    startup_timeout_s: float = 60.0
+    finish_timeout_s: float = 120.0
+
+    def byzantine_ids(self) -> tuple[int, ...]:
+        """The last ``byzantine`` robot ids (thesis convention)."""
+        return tuple(range(self.robots - self.byzantine, self.robots))
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Child:
+    """A supervised child process."""
+
+    name: str
+    process: subprocess.Popen[bytes]
+    log: IO[bytes]
+    expected_exit: bool = False
+
+
+@dataclass
+class Supervisor:
+    """Starts children with their logs in ``log_dir``; reports any that die unexpectedly."""
+
+    log_dir: Path
+    children: dict[str, Child] = field(default_factory=dict)
+
+    def start(self, name: str, argv: list[str]) -> Child:
+        """Start ``python -m bftslam ARGV`` in its own session, logging to ``NAME.log``."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
+        process = subprocess.Popen(
+            [sys.executable, "-m", "bftslam", *argv],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        child = Child(name, process, log)
+        self.children[name] = child
+        return child
+
+    def dead(self) -> list[Child]:
+        """Children that exited while they were expected to run."""
+        return [
+            c
+            for c in self.children.values()
+            if not c.expected_exit and c.process.poll() is not None
+        ]
+
+    def stop(self, name: str, signal_name: str = "SIGTERM", timeout_s: float = 20.0) -> int | None:
+        """Signal a child and wait; kill it after ``timeout_s``. Returns its exit code."""
+        child = self.children.get(name)
+        if child is None:
+            return None
+        child.expected_exit = True
+        if child.process.poll() is None:
+            child.process.send_signal(getattr(__import__("signal"), signal_name))
+            try:
+                child.process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                child.process.kill()
+                child.process.wait()
+        child.log.close()
+        return child.process.returncode
+
+    def stop_all(self) -> None:
+        """Stop every child still running."""
+        for name in list(self.children):
+            self.stop(name)
+
+    def tail(self, name: str, lines: int = 5) -> str:
+        """Last lines of a child's log (for error reports)."""
+        path = self.log_dir / f"{name}.log"
+        try:
+            text = path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+class SwarmWatcher:
+    """The launcher's own Zenoh client: watches clock and node statuses."""
+
+    def __init__(self, transport: ZenohTransport, keys: Keys) -> None:
+        self.transport = transport
+        self.keys = keys
+        self.sim_t = 0.0
+        self.statuses: dict[int, dict[str, Any]] = {}
+        self.final: set[int] = set()
+        self.changed = threading.Event()
+        self._lock = threading.Lock()
+        transport.subscribe(keys.swarm_topic("clock"), self._on_clock)
+        transport.subscribe(keys.all_robots("status"), self._on_status)
+
+    def _on_clock(self, key: str, payload: bytes) -> None:
+        try:
+            self.sim_t = float(json.loads(payload)["t"])
+        except (ValueError, KeyError, TypeError):
+            return
+
+    def _on_status(self, key: str, payload: bytes) -> None:
+        parsed = self.keys.parse(key)
+        try:
+            status = json.loads(payload)
+        except ValueError:
+            return
+        if parsed is None or parsed[0] is None or not isinstance(status, dict):
+            return
+        with self._lock:
+            self.statuses[parsed[0]] = status
+            if status.get("final"):
+                self.final.add(parsed[0])
+        self.changed.set()
+
+    def seen(self) -> set[int]:
+        """Robots that published a status."""
+        with self._lock:
+            return set(self.statuses)
+
+
+def _wait(
+    condition: Any, timeout_s: float, supervisor: Supervisor, watcher: SwarmWatcher | None = None
+) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        _check_children(supervisor)
+        if time.monotonic() > deadline:
+            raise CliError("timed out waiting for the swarm to start (see the logs)")
+        if watcher is not None:
+            watcher.changed.wait(0.2)
+            watcher.changed.clear()
+        else:
+            time.sleep(0.1)
+
+
+def _check_children(supervisor: Supervisor) -> None:
+    dead = supervisor.dead()
+    if dead:
+        child = dead[0]
+        tail = supervisor.tail(child.name)
+        raise CliError(
+            f"{child.name} exited with code {child.process.returncode}"
+            + (f": {tail.splitlines()[-1]}" if tail else "")
+        )
+
+
+def _open_client(endpoint: str, timeout_s: float, supervisor: Supervisor) -> ZenohTransport:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return ZenohTransport(ZenohSettings(mode="client", connect=(endpoint,)))
+        except TransportError:
+            _check_children(supervisor)
+            if time.monotonic() > deadline:
+                raise CliError(f"no Zenoh router answered on {endpoint}") from None
+            time.sleep(0.1)
+
+
+def prepare(opts: SwarmOptions) -> tuple[Path, Path]:
+    """Write the genesis and dev keys into the output folder; return their paths."""
+    out = opts.out
+    try:
+        (out / "keys").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"{out}: cannot create output directory: {exc.strerror}") from exc
+    extra: dict[str, Any] = {}
+    if opts.signer_limit is not None:
+        extra["signer_limit"] = opts.signer_limit
+    genesis = make_dev_genesis(opts.robots, swarm=opts.swarm, **extra)
+    genesis_path = out / "genesis.json"
+    save_genesis(genesis_path, genesis)
+    for robot in range(opts.robots):
+        key = crypto.make_key_file(robot, crypto.dev_key(robot), insecure_dev_key=True)
+        crypto.save_key_file(out / "keys" / f"robot{robot}.json", key)
+    return genesis_path, out / "keys"
+
+
+def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
+    """Run the swarm and evaluate it; return ``summary.json``'s content."""
+    if not 3 <= opts.robots <= 64:
+        raise CliError("--robots must be between 3 and 64")
+    if not 0 <= opts.byzantine < opts.robots:
+        raise CliError("--byzantine must be between 0 and robots - 1")
+    if opts.speed <= 0 or opts.duration <= 0:
+        raise CliError("--speed and --duration must be positive")
+    genesis_path, keys_dir = prepare(opts)
+    keys = Keys(opts.swarm)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    supervisor = Supervisor(opts.out / "logs")
+    byzantine = opts.byzantine_ids()
+    wall_start = time.time()
+    interrupted = False
+    transport: ZenohTransport | None = None
+    try:
+        supervisor.start("router", ["router", "--listen", endpoint])
+        transport = _open_client(endpoint, 15.0, supervisor)
+        watcher = SwarmWatcher(transport, keys)
+        supervisor.start(
+            "recorder",
+            [
+                "record",
+                "--out",
+                str(opts.out / "run.mcap"),
+                "--swarm",
+                opts.swarm,
+                "--connect",
+                endpoint,
+                "--mode",
+                "client",
+                "--force",
+            ],
+        )
+        for robot in range(opts.robots):
+            argv = [
+                "node",
+                "--id",
+                str(robot),
+                "--genesis",
+                str(genesis_path),
+                "--key",
+                str(keys_dir / f"robot{robot}.json"),
+                "--data",
+                str(opts.out / f"node{robot}"),
+                "--mode",
+                opts.mode,
+                "--seed",
+                str(opts.seed),
+                "--pgo-interval",
+                str(opts.pgo_interval),
+                "--zenoh-mode",
+                "client",
+                "--connect",
+                endpoint,
+            ]
+            if robot in byzantine:
+                argv += ["--attack", opts.attack]
+            if opts.no_proximity_filter:
+                argv.append("--no-proximity-filter")
+            supervisor.start(f"node{robot}", argv)
+        console.print(
+            f"[bold]bftslam swarm[/]: {opts.robots} robots ({len(byzantine)} Byzantine "
+            f"{opts.attack if byzantine else ''}), mode {opts.mode}, router {endpoint}, "
+            f"output {opts.out}"
+        )
+        _wait(
+            lambda: len(watcher.seen()) == opts.robots, opts.startup_timeout_s, supervisor, watcher
+        )
+        run_key = keys.swarm_topic("run")
+        if not transport.wait_for_subscribers(run_key, 15.0):
+            raise CliError("the recorder did not subscribe in time (see logs/recorder.log)")
+        run_meta = {
+            "type": "run",
+            "v": 1,
+            "swarm": opts.swarm,
+            "robots": opts.robots,
+            "byzantine": list(byzantine),
+            "attack": opts.attack if byzantine else None,
+            "mode": opts.mode,
+            "duration_s": opts.duration,
+            "seed": opts.seed,
+            "speed": opts.speed,
+            "wall_start": wall_start,
+        }
+        transport.publish(run_key, json.dumps(run_meta).encode())
+        sim = supervisor.start(
+            "simulator",
+            [
+                "simulate",
+                "--swarm",
+                opts.swarm,
+                "--scenario",
+                opts.scenario,
+                "--seed",
+                str(opts.seed),
+                "--robots",
+                str(opts.robots),
+                "--duration",
+                str(opts.duration),
+                "--speed",
+                str(opts.speed),
+                "--zenoh-mode",
+                "client",
+                "--connect",
+                endpoint,
+            ],
+        )
+        sim_wall_start = time.monotonic()
+        try:
+            with Progress(
+                TextColumn("[bold]simulated[/] {task.completed:.0f}/{task.total:.0f} s"),
+                BarColumn(),
+                TextColumn("{task.fields[heads]}"),
+                TimeElapsedColumn(),
+                console=console,
+                transient=False,
+            ) as progress:
+                task = progress.add_task("run", total=opts.duration, heads="")
+                while sim.process.poll() is None:
+                    _check_children(supervisor)
+                    heights = [
+                        s.get("head", {}).get("height", 0) for s in watcher.statuses.values()
+                    ]
+                    progress.update(
+                        task,
+                        completed=min(watcher.sim_t, opts.duration),
+                        heads=f"heights {min(heights, default=0)}-{max(heights, default=0)}",
+                    )
+                    time.sleep(0.25)
+                progress.update(task, completed=opts.duration)
+            sim.expected_exit = True
+            if sim.process.returncode != 0:
+                raise CliError(
+                    f"simulator exited with code {sim.process.returncode}: "
+                    f"{supervisor.tail('simulator', 1)}"
+                )
+        except KeyboardInterrupt:
+            interrupted = True
+            console.print("[yellow]interrupted: finishing the run[/]")
+            supervisor.stop("simulator", "SIGINT")
+        sim_wall = time.monotonic() - sim_wall_start
+        transport.publish(
+            keys.swarm_topic("control"),
+            json.dumps(
+                {
+                    "type": "control",
+                    "v": 1,
+                    "command": "finish",
+                    "t": watcher.sim_t,
+                    "wall_s": sim_wall,
+                }
+            ).encode(),
+        )
+        _wait(
+            lambda: watcher.final >= set(range(opts.robots)),
+            opts.finish_timeout_s,
+            supervisor,
+            watcher,
+        )
+    finally:
+        for robot in range(opts.robots):
+            supervisor.stop(f"node{robot}")
+        supervisor.stop("simulator", "SIGINT")
+        supervisor.stop("recorder", "SIGINT", timeout_s=60.0)
+        if transport is not None:
+            transport.close()
+        supervisor.stop("router")
+    return _evaluate(opts, interrupted)
+
+
+def _evaluate(opts: SwarmOptions, interrupted: bool) -> dict[str, Any]:
+    from bftslam.evaluation.run import RunDataError, evaluate_run, headline
+
+    try:
+        evaluation = evaluate_run(opts.out / "run.mcap", opts.out / "evaluation")
+    except RunDataError as exc:
+        raise CliError(f"evaluation failed: {exc}") from exc
+    summary = evaluation.summary
+    console.print(("[yellow]interrupted run[/] " if interrupted else "") + headline(summary))
+    console.print(f"results in {opts.out / 'evaluation'} (summary.json, tum/, graph.g2o, PNGs)")
+    return summary

@@ -1,0 +1,753 @@
+"""The node runtime: one robot's whole service as a single-threaded, sans-I/O state machine.
+
+``NodeRuntime`` owns every piece of mutable node state (ledger, mempool, pose graphs, proximity,
+counters). It never touches a socket, a clock or a thread: the driver (``node.service`` over
+Zenoh, or ``node.transport.memory`` in-process) feeds it events and executes what it asks for.
+
+Inputs::
+
+    handle(key, payload)          a publication (sensor, clock, proximity, gossip, control)
+    handle_query(key, payload)    a query on our ``chain`` or ``state`` queryable -> replies
+    handle_reply(tag, payload)    one reply to a request we made; handle_reply_done(tag)
+    finish()                      end of run: final optimisation and status
+
+Outputs: ``drain()`` returns the queued ``Publish`` and ``Request`` actions.
+
+Time is the simulator's clock (``ClockTick.t``, simulated seconds); block production, head
+announcements, status and optimisation are scheduled on it in ``_tick``. Messages from a peer
+are processed only while the latest proximity graph says the peer is in range (radio range in
+the field); the robot id in a gossip key is the publishing robot.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from contracts import LoopClosureProposal, Status
+from node import crypto
+from node.attacks import Attack
+from node.block import Block
+from node.errors import DecodeError, NodeError
+from node.genesis import Genesis
+from node.keys import Keys
+from node.ledger import INVALID, KNOWN, ORPHAN, Ledger
+from node.mapping.pgo import MapEstimate, optimise
+from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
+from node.messages import (
+    ClockTick,
+    KeyframeMsg,
+    LoopClosureMeasurement,
+    ProximityGraph,
+    SceneObservation,
+    decode_message,
+)
+from node.store import BlockStore
+from node.transaction import Transaction, make_proposal_tx
+from node.wire import (
+    MAX_CHUNK_KEYFRAMES,
+    HeadAnnouncement,
+    OdometryEntry,
+    PoseGraphChunk,
+    SyncRequest,
+    decode_sync_reply,
+    encode_sync_reply,
+)
+
+log = logging.getLogger("bftslam.node")
+
+Mode = Literal["secured", "unsecured", "gnc"]
+MODES: tuple[Mode, ...] = ("secured", "unsecured", "gnc")
+MAX_JSON_BYTES = 1 << 16
+
+
+@dataclass(frozen=True, slots=True)
+class NodeConfig:
+    """Behaviour of one node. Intervals are simulated seconds."""
+
+    robot: int
+    mode: Mode = "secured"
+    attack: Attack | None = None
+    seed: int = 0
+    proximity_filter: bool = True
+    head_interval_s: float = 1.0
+    status_interval_s: float = 5.0
+    full_status_interval_s: float = 60.0
+    pgo_interval_s: float = 60.0
+    posegraph_interval_s: float = 5.0
+    relay_cooldown_s: float = 10.0
+    max_mempool_push: int = 256
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise NodeError(f"unknown mode {self.mode!r}; known: {', '.join(MODES)}")
+
+
+@dataclass(frozen=True, slots=True)
+class Publish:
+    """Publish ``payload`` on ``key``."""
+
+    key: str
+    payload: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    """Query ``key`` with ``payload``; replies come back through ``handle_reply(tag, ...)``."""
+
+    key: str
+    payload: bytes
+    tag: str
+
+
+Action = Publish | Request
+
+
+@dataclass
+class _Schedule:
+    next_head: float = 0.0
+    next_status: float = 0.0
+    next_full_status: float = 0.0
+    next_pgo: float = 0.0
+    next_posegraph: float = 0.0
+
+
+@dataclass
+class _OwnOdometry:
+    """This robot's keyframes as received from its sensor, and what was already signed."""
+
+    entries: dict[int, OdometryEntry] = field(default_factory=dict)
+    times: dict[int, float] = field(default_factory=dict)
+    signed_upto: int = 1  # keyframe 0 is the origin and never travels
+
+
+class NodeRuntime:
+    """The state machine of one robot node (see module docstring)."""
+
+    def __init__(
+        self,
+        config: NodeConfig,
+        genesis: Genesis,
+        seed: bytes,
+        store: BlockStore | None = None,
+        optimiser: Callable[..., MapEstimate] = optimise,
+    ) -> None:
+        if not genesis.is_authority(config.robot):
+            raise NodeError(f"robot {config.robot} is not an authority of swarm {genesis.swarm}")
+        if crypto.public_key(seed) != genesis.public_key(config.robot):
+            raise NodeError(f"the key does not match robot {config.robot}'s key in the genesis")
+        self.config = config
+        self.robot = config.robot
+        self.genesis = genesis
+        self.keys = Keys(genesis.swarm)
+        self._seed = seed
+        self._store = store
+        self._optimise = optimiser
+        self.ledger = store.load_ledger() if store is not None else Ledger(genesis)
+        self.rng = np.random.default_rng([config.seed, config.robot])
+        self.now = 0.0
+        self.clock_seen = False
+        self.finished = False
+        self.neighbours: frozenset[int] = frozenset()
+        self.counters: Counter[str] = Counter()
+        self.outbox: list[Action] = []
+        self.pose_graph = PoseGraph()
+        self.pose_graph.add_robot(self.robot)
+        self._own = _OwnOdometry()
+        self._chunks: dict[int, dict[int, PoseGraphChunk]] = {}
+        self._relayed: dict[tuple[int, int], float] = {}
+        self._sync_pending: set[int] = set()
+        self._schedule = _Schedule()
+        self._estimate: MapEstimate | None = None
+        self.latest_estimate_json: dict[str, Any] | None = None
+        self._nonce = self.ledger.state.next_nonce(self.robot)
+        if store is not None:
+            for tx in store.load_mempool():
+                self.ledger.add_transaction(tx)
+        for tx in self.ledger.mempool_transactions():
+            if tx.sender == self.robot:
+                self._nonce = max(self._nonce, tx.nonce + 1)
+        self.scene_observations: list[SceneObservation] = []
+
+    # -- driver interface ------------------------------------------------------------------------
+
+    def drain(self) -> list[Action]:
+        """Return and clear the queued actions."""
+        actions, self.outbox = self.outbox, []
+        return actions
+
+    def subscriptions(self) -> list[str]:
+        """Key expressions the driver must subscribe to for this node."""
+        k = self.keys
+        return [
+            k.swarm_topic("clock"),
+            k.swarm_topic("proximity"),
+            k.swarm_topic("control"),
+            k.robot(self.robot, "sensor"),
+            k.all_robots("tx"),
+            k.all_robots("block"),
+            k.all_robots("head"),
+            k.all_robots("posegraph"),
+        ]
+
+    def queryables(self) -> list[str]:
+        """Keys the driver must serve for this node."""
+        return [self.keys.robot(self.robot, "chain"), self.keys.robot(self.robot, "state")]
+
+    def announce(self) -> None:
+        """Publish our head and a full status now (at start-up: tells the swarm we are up)."""
+        self._announce_head()
+        self._publish_status(full=True)
+
+    def handle(self, key: str, payload: bytes) -> None:
+        """Process one publication; never raises on bad input (it is counted and dropped)."""
+        parsed = self.keys.parse(key)
+        if parsed is None:
+            self._drop("unknown_key")
+            return
+        source, topic = parsed
+        try:
+            if source is None:
+                self._handle_swarm(topic, payload)
+            elif source == self.robot:
+                if topic == "sensor":
+                    self._handle_sensor(payload)
+                # our own gossip echoed back: nothing to do
+            elif not self._in_range(source):
+                self._drop("out_of_range")
+            elif topic == "tx":
+                self._handle_tx(payload)
+            elif topic == "block":
+                self._handle_block(source, payload)
+            elif topic == "head":
+                self._handle_head(source, payload)
+            elif topic == "posegraph":
+                self._handle_chunk(payload)
+            else:
+                self._drop(f"unexpected_topic:{topic}")
+        except DecodeError as exc:
+            self._drop(f"decode:{topic}", str(exc))
+
+    def handle_query(self, key: str, payload: bytes) -> list[bytes]:
+        """Answer a query on our ``chain`` (sync) or ``state`` (status JSON) queryable."""
+        parsed = self.keys.parse(key)
+        if parsed is None or parsed[0] != self.robot:
+            self._drop("query:unknown_key")
+            return []
+        topic = parsed[1]
+        if topic == "state":
+            return [json.dumps(self.status_json(full=True)).encode()]
+        if topic != "chain":
+            self._drop("query:unexpected_topic")
+            return []
+        try:
+            request = SyncRequest.decode(payload)
+        except DecodeError as exc:
+            self._drop("decode:sync_request", str(exc))
+            return []
+        if request.chain_id != self.genesis.genesis_hash:
+            self._drop("query:wrong_chain")
+            return []
+        if request.requester != self.robot and not self._in_range(request.requester):
+            self._drop("query:out_of_range")
+            return []
+        blocks = self.ledger.blocks_after_locator(request.locator, request.limit)
+        return [encode_sync_reply(blocks)]
+
+    def handle_reply(self, tag: str, payload: bytes) -> None:
+        """One reply to our request ``tag`` (``sync:<peer>``)."""
+        kind, _, peer_text = tag.partition(":")
+        if kind != "sync" or not peer_text.isdigit():
+            self._drop("reply:unknown_tag")
+            return
+        peer = int(peer_text)
+        try:
+            blocks = decode_sync_reply(
+                payload, self.genesis.max_block_txs, self.genesis.max_tx_bytes
+            )
+        except DecodeError as exc:
+            self._drop("decode:sync_reply", str(exc))
+            return
+        progressed = False
+        for block in blocks:
+            progressed |= self._import(block, relay=False)
+        if progressed and len(blocks) > 0:
+            # More may follow: ask again from our new head.
+            self._sync_pending.discard(peer)
+            self._request_sync(peer)
+
+    def handle_reply_done(self, tag: str) -> None:
+        """The reply stream of ``tag`` ended (or timed out)."""
+        kind, _, peer_text = tag.partition(":")
+        if kind == "sync" and peer_text.isdigit():
+            self._sync_pending.discard(int(peer_text))
+
+    def finish(self) -> None:
+        """End of run: optimise once more, publish the final estimate and full status."""
+        if self.finished:
+            return
+        self.finished = True
+        self._run_pgo(final=True)
+        self._publish_status(full=True)
+        if self._store is not None:
+            self._store.save_mempool(self.ledger.mempool_transactions())
+
+    # -- swarm-wide topics -------------------------------------------------------------------------
+
+    def _handle_swarm(self, topic: str, payload: bytes) -> None:
+        if topic == "clock":
+            msg = decode_message(payload)
+            if not isinstance(msg, ClockTick):
+                self._drop("decode:clock", "not a clock tick")
+                return
+            if msg.t < self.now:
+                self._drop("clock_backwards")
+                return
+            self.now = msg.t
+            self.clock_seen = True
+            self._tick()
+        elif topic == "proximity":
+            msg = decode_message(payload)
+            if not isinstance(msg, ProximityGraph):
+                self._drop("decode:proximity", "not a proximity graph")
+                return
+            self._set_neighbours(msg)
+        elif topic == "control":
+            self._handle_control(payload)
+        # run / groundtruth are not for nodes
+
+    def _handle_control(self, payload: bytes) -> None:
+        if len(payload) > MAX_JSON_BYTES:
+            self._drop("decode:control", "oversized")
+            return
+        try:
+            data = json.loads(payload)
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            self._drop("decode:control", "invalid JSON")
+            return
+        if isinstance(data, dict) and data.get("command") == "finish":
+            self.finish()
+        else:
+            self._drop("decode:control", "unknown command")
+
+    def _set_neighbours(self, graph: ProximityGraph) -> None:
+        me = self.robot
+        neighbours = frozenset(
+            b if a == me else a for a, b in graph.edges if me in (a, b) and a != b
+        )
+        arrived = neighbours - self.neighbours
+        self.neighbours = neighbours
+        for peer in sorted(arrived):
+            self._on_rendezvous(peer)
+
+    def _in_range(self, robot: int) -> bool:
+        return not self.config.proximity_filter or robot in self.neighbours
+
+    def _on_rendezvous(self, peer: int) -> None:
+        """A robot came into range: share our head and mempool (mempool sync)."""
+        if self.finished:
+            return
+        self._announce_head()
+        pending = self.ledger.mempool_transactions()[: self.config.max_mempool_push]
+        for tx in pending:
+            self._publish("tx", tx.encode())
+
+    # -- sensor ------------------------------------------------------------------------------------
+
+    def _handle_sensor(self, payload: bytes) -> None:
+        msg = decode_message(payload)
+        if isinstance(msg, KeyframeMsg):
+            self._on_keyframe(msg)
+        elif isinstance(msg, LoopClosureMeasurement):
+            self._on_measurement(msg)
+        elif isinstance(msg, SceneObservation):
+            self.scene_observations.append(msg)
+        else:
+            self._drop("sensor:unexpected_type")
+
+    def _on_keyframe(self, msg: KeyframeMsg) -> None:
+        if msg.robot != self.robot:
+            self._drop("sensor:wrong_robot")
+            return
+        if msg.keyframe == 0:
+            self._own.times[0] = msg.t
+            return
+        entry: OdometryEntry = (msg.odometry, msg.covariance)
+        self._own.entries[msg.keyframe] = entry
+        self._own.times[msg.keyframe] = msg.t
+        try:
+            self.pose_graph.add_keyframe(self.robot, msg.keyframe, msg.odometry, msg.covariance)
+        except ValueError as exc:
+            self._drop("sensor:bad_keyframe", str(exc))
+
+    def _on_measurement(self, msg: LoopClosureMeasurement) -> None:
+        if msg.sender != self.robot:
+            self._drop("sensor:not_our_measurement")
+            return
+        proposal = msg.to_proposal()
+        if self.config.attack is not None:
+            proposal = self.config.attack.apply(proposal, self.rng)
+        self._propose(proposal)
+
+    def _propose(self, proposal: LoopClosureProposal) -> None:
+        tx = make_proposal_tx(self.genesis, self._seed, self.robot, self._nonce, proposal)
+        verdict = self.ledger.add_transaction(tx)
+        if verdict != "accepted":
+            self._drop(f"own_tx:{verdict}")
+            return
+        self._nonce += 1
+        if self._store is not None:
+            self._store.save_mempool(self.ledger.mempool_transactions())
+        self._publish("tx", tx.encode())
+
+    # -- gossip ------------------------------------------------------------------------------------
+
+    def _handle_tx(self, payload: bytes) -> None:
+        tx = Transaction.decode(payload, self.genesis.max_tx_bytes)
+        verdict = self.ledger.add_transaction(tx)
+        if verdict == "accepted":
+            self.counters["tx_accepted"] += 1
+            if self._store is not None:
+                self._store.save_mempool(self.ledger.mempool_transactions())
+            self._publish("tx", payload)  # relay to our own neighbours
+        elif verdict != "duplicate":
+            self._drop(f"tx:{verdict}")
+
+    def _handle_block(self, source: int, payload: bytes) -> None:
+        block = Block.decode(
+            payload,
+            max_txs=self.genesis.max_block_txs,
+            max_tx_bytes=self.genesis.max_tx_bytes,
+        )
+        self._import(block, relay=True, source=source)
+
+    def _import(self, block: Block, relay: bool, source: int | None = None) -> bool:
+        """Import a block; persist and relay it when accepted. True when something changed."""
+        result = self.ledger.import_block(block, self._now_ms())
+        if result.status == INVALID:
+            self._drop(f"block:{result.reason}", result.detail or "")
+            return False
+        if result.status == ORPHAN:
+            self.counters["block_orphan"] += 1
+            if source is not None:
+                self._request_sync(source)
+            return False
+        if result.status == KNOWN:
+            return False
+        accepted = [block]
+        for connected in result.connected:
+            connected_block = self.ledger.block(connected.block_hash)
+            if connected.accepted and connected.status != KNOWN and connected_block is not None:
+                accepted.append(connected_block)
+        for b in accepted:
+            if self._store is not None:
+                self._store.put_block(b)
+        if result.status == "reorg":
+            self.counters["reorgs"] += 1
+            self.counters["reorg_depth_max"] = max(self.counters["reorg_depth_max"], result.depth)
+        self.counters["blocks_imported"] += len(accepted)
+        if relay:
+            for b in accepted:
+                self._publish("block", b.encode())
+        return True
+
+    def _handle_head(self, source: int, payload: bytes) -> None:
+        head = HeadAnnouncement.decode(payload)
+        if head.chain_id != self.genesis.genesis_hash:
+            self._drop("head:wrong_chain")
+            return
+        ours = self.ledger.head
+        if self.ledger.block(head.head_hash) is None and (
+            head.total_difficulty > ours.total_difficulty
+            or (head.total_difficulty == ours.total_difficulty and head.head_hash < ours.hash)
+        ):
+            self._request_sync(source)
+        self._relay_pose_graphs(source, dict(head.pose_graph))
+
+    def _request_sync(self, peer: int) -> None:
+        if peer in self._sync_pending or self.finished:
+            return
+        self._sync_pending.add(peer)
+        request = SyncRequest(self.genesis.genesis_hash, self.robot, self.ledger.locator())
+        self.outbox.append(
+            Request(self.keys.robot(peer, "chain"), request.encode(), f"sync:{peer}")
+        )
+        self.counters["sync_requests"] += 1
+
+    # -- pose-graph sharing ------------------------------------------------------------------------
+
+    def _handle_chunk(self, payload: bytes) -> None:
+        chunk = PoseGraphChunk.decode(payload)
+        if chunk.chain_id != self.genesis.genesis_hash:
+            self._drop("posegraph:wrong_chain")
+            return
+        if chunk.owner == self.robot:
+            return
+        key = self.genesis.public_key(chunk.owner)
+        if key is None:
+            self._drop("posegraph:unknown_owner")
+            return
+        held = self._chunks.setdefault(chunk.owner, {})
+        if chunk.first_keyframe in held:
+            return
+        if not chunk.verify(key):
+            self._drop("posegraph:bad_signature")
+            return
+        held[chunk.first_keyframe] = chunk
+        self.pose_graph.add_robot(chunk.owner)
+        for offset, (odometry, covariance) in enumerate(chunk.entries):
+            try:
+                self.pose_graph.add_keyframe(
+                    chunk.owner, chunk.first_keyframe + offset, odometry, covariance
+                )
+            except ValueError as exc:
+                self._drop("posegraph:bad_keyframe", str(exc))
+                return
+        self.counters["posegraph_chunks"] += 1
+
+    def _sign_own_chunks(self) -> None:
+        """Sign the new keyframes of our own odometry as chunks and publish them."""
+        own = self._own
+        start = own.signed_upto
+        while start in own.entries:
+            entries: list[OdometryEntry] = []
+            kf = start
+            while kf in own.entries and len(entries) < MAX_CHUNK_KEYFRAMES:
+                entries.append(own.entries[kf])
+                kf += 1
+            chunk = PoseGraphChunk(
+                self.genesis.genesis_hash, self.robot, start, tuple(entries)
+            ).signed(self._seed)
+            self._chunks.setdefault(self.robot, {})[start] = chunk
+            self._publish("posegraph", chunk.encode())
+            start = kf
+        own.signed_upto = start
+
+    def _pose_graph_summary(self) -> tuple[tuple[int, int], ...]:
+        return tuple(
+            (robot, self.pose_graph.num_keyframes(robot))
+            for robot in sorted(self.pose_graph.robots())
+        )
+
+    def _relay_pose_graphs(self, peer: int, peer_counts: dict[int, int]) -> None:
+        """Publish the chunks a neighbour lacks, at most once per robot per cooldown."""
+        for owner, chunks in sorted(self._chunks.items()):
+            if owner == peer:
+                continue
+            have = self.pose_graph.num_keyframes(owner)
+            theirs = peer_counts.get(owner, 1)
+            if theirs >= have:
+                continue
+            last = self._relayed.get((peer, owner))
+            if last is not None and self.now - last < self.config.relay_cooldown_s:
+                continue
+            self._relayed[(peer, owner)] = self.now
+            for first in sorted(chunks):
+                chunk = chunks[first]
+                if first + len(chunk.entries) > theirs:
+                    self._publish("posegraph", chunk.encode())
+                    self.counters["posegraph_relayed"] += 1
+
+    # -- scheduled work ----------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        if self.finished:
+            return
+        self._maybe_produce_block()
+        s, c = self._schedule, self.config
+        if self.now >= s.next_posegraph:
+            s.next_posegraph = self.now + c.posegraph_interval_s
+            self._sign_own_chunks()
+        if self.now >= s.next_head:
+            s.next_head = self.now + c.head_interval_s
+            self._announce_head()
+        if self.now >= s.next_full_status:
+            s.next_full_status = self.now + c.full_status_interval_s
+            s.next_status = self.now + c.status_interval_s
+            self._publish_status(full=True)
+        elif self.now >= s.next_status:
+            s.next_status = self.now + c.status_interval_s
+            self._publish_status(full=False)
+        if self.now >= s.next_pgo:
+            s.next_pgo = self.now + c.pgo_interval_s
+            if self.now > 0:
+                self._run_pgo(final=False)
+
+    def _now_ms(self) -> int:
+        return round(self.now * 1000.0)
+
+    def _maybe_produce_block(self) -> None:
+        due = self.ledger.next_block_time_ms(self.robot)
+        if due is None or self._now_ms() < due:
+            return
+        block = self.ledger.build_block(self.robot, self._seed, due)
+        if block is None:
+            return
+        if self._import(block, relay=False):
+            self.counters["blocks_produced"] += 1
+            self._publish("block", block.encode())
+
+    def _announce_head(self) -> None:
+        head = self.ledger.head
+        announcement = HeadAnnouncement(
+            self.genesis.genesis_hash,
+            self.robot,
+            head.height,
+            head.hash,
+            head.total_difficulty,
+            self._pose_graph_summary(),
+        )
+        self._publish("head", announcement.encode())
+
+    # -- mapping -----------------------------------------------------------------------------------
+
+    def usable_loop_closures(self) -> list[LoopClosureProposal]:
+        """The loop closures this node's mode lets into its map.
+
+        ``secured``: validated by the contract on the canonical chain. ``unsecured`` and ``gnc``:
+        every proposal the node knows (on chain and not refused, or in the mempool).
+        """
+        contract = self.ledger.state.contract
+        if self.config.mode == "secured":
+            return [r.proposal for r in contract.records if r.status is Status.VALIDATED]
+        seen = set()
+        out = []
+        for r in contract.records:
+            if r.status is not Status.REFUSED and r.proposal.edge_key not in seen:
+                seen.add(r.proposal.edge_key)
+                out.append(r.proposal)
+        for tx in self.ledger.mempool_transactions():
+            try:
+                p = tx.proposal()
+            except DecodeError:
+                continue
+            if p.edge_key not in seen:
+                seen.add(p.edge_key)
+                out.append(p)
+        return out
+
+    def _run_pgo(self, final: bool) -> None:
+        proposals = self.usable_loop_closures()
+        edges = [LoopClosureEdge.from_proposal(p) for p in proposals]
+        try:
+            estimate = self._optimise(
+                self.pose_graph,
+                edges,
+                anchor_robot=self.robot,
+                robust="gnc" if self.config.mode == "gnc" else "none",
+            )
+        except (RuntimeError, ValueError) as exc:  # GTSAM raises RuntimeError subclasses
+            self._drop("pgo:failed", str(exc))
+            return
+        self._estimate = estimate
+        self.counters["pgo_runs"] += 1
+        used = [edges[i] for i in estimate.used_loop_closures]
+        self.latest_estimate_json = {
+            "type": "estimate",
+            "v": 1,
+            "robot": self.robot,
+            "t": self.now,
+            "mode": self.config.mode,
+            "anchor": self.robot,
+            "poses": {
+                str(robot): [[kf, *pose] for kf, pose in sorted(poses.items())]
+                for robot, poses in sorted(estimate.poses.items())
+            },
+            "included": list(estimate.included_robots),
+            "excluded": list(estimate.excluded_robots),
+            "loop_closures": [
+                [e.sender, e.sender_keyframe, e.receiver, e.receiver_keyframe, *e.transform]
+                for e in used
+            ],
+            "final": final,
+        }
+        self._publish("estimate", json.dumps(self.latest_estimate_json).encode())
+
+    # -- status ------------------------------------------------------------------------------------
+
+    def status_json(self, full: bool) -> dict[str, Any]:
+        """The status document published on ``status`` and served on ``state``."""
+        head = self.ledger.head
+        state = self.ledger.state
+        contract = state.contract
+        status: dict[str, Any] = {
+            "type": "status",
+            "v": 1,
+            "robot": self.robot,
+            "t": self.now,
+            "full": full,
+            "final": self.finished,
+            "mode": self.config.mode,
+            "attack": self.config.attack.spec if self.config.attack else None,
+            "head": {
+                "height": head.height,
+                "hash": head.hash.hex(),
+                "total_difficulty": head.total_difficulty,
+            },
+            "state_root": state.state_root().hex(),
+            "balances": {str(k): v for k, v in contract.balances.items()},
+            "reputation": {str(k): v for k, v in contract.reputation.items()},
+            "neighbours": sorted(self.neighbours),
+            "mempool": len(self.ledger.mempool_transactions()),
+            "counters": dict(sorted(self.counters.items())),
+            "pose_graph": {str(r): n for r, n in self._pose_graph_summary()},
+            "equivocations": len(self.ledger.equivocations),
+        }
+        if full:
+            status["loop_closures"] = self._loop_closures_json()
+        return status
+
+    def _loop_closures_json(self) -> list[dict[str, Any]]:
+        state = self.ledger.state
+        out = []
+        for r in state.contract.records:
+            p = r.proposal
+            tx_id, height = state.proposal_txs[r.index]
+            validated_height = state.validated_at.get(r.index)
+            validated_t = None
+            if validated_height is not None:
+                block = self.ledger.canonical_block(validated_height)
+                if block is not None:
+                    validated_t = block.header.timestamp_ms / 1000.0
+            out.append(
+                {
+                    "index": r.index,
+                    "scene": p.scene,
+                    "sender": p.sender,
+                    "sender_keyframe": p.sender_keyframe,
+                    "receiver": p.receiver,
+                    "receiver_keyframe": p.receiver_keyframe,
+                    "transform": list(p.transform),
+                    "status": r.status.value,
+                    "security_level": r.security_level,
+                    "reason": r.reason.value if r.reason else None,
+                    "robot_sets": sorted(sorted(s) for s in r.robot_sets),
+                    "tx_id": tx_id.hex(),
+                    "block_height": height,
+                    "validated_height": validated_height,
+                    "validated_t": validated_t,
+                }
+            )
+        return out
+
+    def _publish_status(self, full: bool) -> None:
+        self._publish("status", json.dumps(self.status_json(full)).encode())
+
+    # -- helpers -----------------------------------------------------------------------------------
+
+    def _publish(self, topic: str, payload: bytes) -> None:
+        self.outbox.append(Publish(self.keys.robot(self.robot, topic), payload))
+
+    def _drop(self, reason: str, detail: str = "") -> None:
+        """Count (and log once per reason) a dropped message; out-of-range is routine."""
+        self.counters[f"dropped:{reason}"] += 1
+        if self.counters[f"dropped:{reason}"] == 1 and reason != "out_of_range":
+            log.warning("robot %d dropped a message: %s %s", self.robot, reason, detail)
+        else:
+            log.debug("robot %d dropped a message: %s %s", self.robot, reason, detail)
