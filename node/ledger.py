@@ -194,7 +194,11 @@ class Ledger:
     def is_canonical(self, block_hash: bytes) -> bool:
         """True when ``block_hash`` is on the canonical chain."""
         info = self._nodes.get(block_hash)
-        return info is not None and self._canonical[info.height] == block_hash
+        return (
+            info is not None
+            and info.height < len(self._canonical)
+            and self._canonical[info.height] == block_hash
+        )
 
     @property
     def block_count(self) -> int:

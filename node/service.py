@@ -70,7 +70,11 @@ class NodeService:
                 item = self.inbox.get(timeout=0.2)
             except queue.Empty:
                 continue
-            self._dispatch(item)
+            try:
+                self._dispatch(item)
+            except Exception:  # a bug must not take the robot's node down; it is logged loudly
+                runtime.counters["runtime_errors"] += 1
+                log.exception("robot %d: error while handling %s", runtime.robot, item[0])
             self._flush()
         if not runtime.finished:
             runtime.finish()

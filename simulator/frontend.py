@@ -47,7 +47,7 @@ class RobotFrontEnd:
     true_poses: list[Pose2] = field(default_factory=list)
     odom_poses: list[Pose2] = field(default_factory=list)
     visits: dict[int, tuple[int, float]] = field(default_factory=dict)
-    anchors: dict[int, int] = field(default_factory=dict)
+    anchors: dict[int, list[int]] = field(default_factory=dict)
 
 
 class FrontEnd:
@@ -129,7 +129,9 @@ class FrontEnd:
                     fe.visits[s] = (fe.keyframe, d2)
             elif visit is not None:
                 del fe.visits[s]
-                fe.anchors[s] = visit[0]
+                kept = fe.anchors.setdefault(s, [])
+                kept.append(visit[0])
+                del kept[: -self.scenario.anchors_per_scene]
                 spec = self.scenario.scenes[s]
                 out.append(SceneObservation(fe.robot, visit[0], t, spec.name, spec.descriptor))
         return out
@@ -146,17 +148,19 @@ class FrontEnd:
             if not anchors_i or not anchors_j:
                 continue
             for s in sorted(anchors_i.keys() & anchors_j.keys()):
-                vi: Vertex = (i, anchors_i[s])
-                vj: Vertex = (j, anchors_j[s])
-                key = (s, vi, vj)
-                if key in self._measured:
-                    continue
-                self._measured.add(key)
-                tail, head = elect_sender(vi, vj, self.edges[s])
-                self.edges[s].append((tail, head))
-                msg = self._measure(t, s, tail, head)
-                self.loop_closures.append(msg)
-                out.append(msg)
+                for ki in anchors_i[s]:
+                    for kj in anchors_j[s]:
+                        vi: Vertex = (i, ki)
+                        vj: Vertex = (j, kj)
+                        key = (s, vi, vj)
+                        if key in self._measured:
+                            continue
+                        self._measured.add(key)
+                        tail, head = elect_sender(vi, vj, self.edges[s])
+                        self.edges[s].append((tail, head))
+                        msg = self._measure(t, s, tail, head)
+                        self.loop_closures.append(msg)
+                        out.append(msg)
         return out
 
     def _measure(self, t: float, s: int, tail: Vertex, head: Vertex) -> LoopClosureMeasurement:

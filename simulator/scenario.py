@@ -127,6 +127,7 @@ class Scenario:
     keyframe_angle: float = 0.5
     scene_radius: float = 2.0
     reanchor_per_visit: bool = False
+    anchors_per_scene: int = 1
     comm_range: float = 4.0
     odometry_alphas: tuple[float, float, float, float] = THESIS_ODOMETRY_ALPHAS
     lc_sigma_translation: float = 0.05
@@ -168,6 +169,7 @@ class Scenario:
 
 _POSITIVE = (
     "n_robots",
+    "anchors_per_scene",
     "dt",
     "duration_s",
     "robot_radius",
@@ -280,6 +282,7 @@ _PARSERS: dict[str, Callable[[Any], Any]] = {
     "turn_direction": _string,
     "robots_are_obstacles": _boolean,
     "reanchor_per_visit": _boolean,
+    "anchors_per_scene": _integer,
     "odometry_alphas": _vector(4),
 }
 

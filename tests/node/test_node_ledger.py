@@ -397,3 +397,19 @@ def test_next_block_time_wiggle() -> None:
     assert ledger.next_block_time_ms(0) == ts + P + 2000  # rank 2
     assert ledger.next_block_time_ms(1) is None  # signer limit
     assert consensus.wiggle_rank(G, 2, 1) == 3
+
+
+def test_side_block_above_the_head_is_not_canonical() -> None:
+    """Regression: a side-branch block higher than the head made ``is_canonical`` raise."""
+    g = genesis4()
+    main = Ledger(g)
+    for signer in (1, 2, 3):  # in turn: total difficulty 6 at height 3
+        produce(main, signer)
+    side = Ledger(g)
+    side_blocks = [produce(side, signer) for signer in (0, 3, 1, 0)]  # difficulty 5, height 4
+    for block in side_blocks:
+        assert main.import_block(block, FAR).status == "side"
+    assert main.head.height == 3
+    assert not main.is_canonical(side_blocks[-1].hash)
+    # The side branch shares only genesis: a sync reply sends our three canonical blocks.
+    assert [b.height for b in main.blocks_after_locator(side.locator())] == [1, 2, 3]

@@ -1,0 +1,106 @@
+"""The node runtime on the in-memory bus: determinism, security, proximity filter, bad input."""
+
+import json
+
+import pytest
+
+from bftslam.inprocess import SwarmSpec, run_in_process
+from contracts import Status
+from node import crypto
+from node.genesis import make_dev_genesis
+from node.keys import Keys
+from node.messages import ClockTick, ProximityGraph, encode_message
+from node.runtime import NodeConfig, NodeRuntime, Publish
+from simulator.scenario import default_scenario
+
+# Everyone in radio range and a short run: loop closures form within minutes.
+DENSE = default_scenario().with_overrides(comm_range=100.0, duration_s=600.0)
+
+
+def fingerprint(result):
+    return {
+        robot: (n.ledger.head.hash, n.ledger.state.state_root(), json.dumps(n.latest_estimate_json))
+        for robot, n in result.nodes.items()
+    }
+
+
+@pytest.fixture(scope="module")
+def attacked_run():
+    spec = SwarmSpec(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=3)
+    return run_in_process(spec)
+
+
+def test_same_seed_is_bit_reproducible(attacked_run):
+    spec = SwarmSpec(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=3)
+    assert fingerprint(run_in_process(spec)) == fingerprint(attacked_run)
+
+
+def test_chains_converge_and_byzantine_closures_never_validate(attacked_run):
+    nodes = attacked_run.nodes
+    assert len({n.ledger.head.hash for n in nodes.values()}) == 1
+    assert len({n.ledger.state.state_root() for n in nodes.values()}) == 1
+    contract = nodes[0].ledger.state.contract
+    byzantine = [r for r in contract.records if r.proposal.sender in (6, 7)]
+    honest = [r for r in contract.records if r.proposal.sender not in (6, 7)]
+    assert byzantine and honest
+    assert all(r.status is not Status.VALIDATED for r in byzantine)
+    assert any(r.status is Status.VALIDATED for r in honest)
+    assert contract.reputation[6] == contract.reputation[7] == 0
+
+
+def test_a_different_seed_gives_a_different_run(attacked_run):
+    spec = SwarmSpec(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=4)
+    assert fingerprint(run_in_process(spec)) != fingerprint(attacked_run)
+
+
+def make_node(robot=1, **config):
+    genesis = make_dev_genesis(4, swarm="t")
+    return NodeRuntime(NodeConfig(robot=robot, **config), genesis, crypto.dev_key(robot))
+
+
+def test_proximity_filter_drops_peers_out_of_range():
+    node = make_node()
+    keys = Keys("t")
+    other = make_node(robot=2)
+    other.announce()
+    head = next(a for a in other.drain() if isinstance(a, Publish) and a.key.endswith("/head"))
+    node.handle(head.key, head.payload)
+    assert node.counters["dropped:out_of_range"] == 1
+    node.handle(keys.swarm_topic("proximity"), encode_message(ProximityGraph(1.0, ((1, 2),))))
+    node.handle(head.key, head.payload)
+    assert node.counters["dropped:out_of_range"] == 1
+    unfiltered = make_node(proximity_filter=False)
+    unfiltered.handle(head.key, head.payload)
+    assert unfiltered.counters["dropped:out_of_range"] == 0
+
+
+@pytest.mark.parametrize(
+    ("topic", "payload"),
+    [
+        ("tx", b"\x00garbage"),
+        ("block", b""),
+        ("head", b"\x41\x01" + b"\x00" * 10),
+        ("posegraph", b"\xff" * 100),
+        ("tx", b"\x54" * 70000),
+    ],
+)
+def test_malformed_gossip_is_counted_and_changes_nothing(topic, payload):
+    node = make_node(proximity_filter=False)
+    before = (node.ledger.head, node.ledger.state.state_root())
+    node.handle(Keys("t").robot(2, topic), payload)
+    assert (node.ledger.head, node.ledger.state.state_root()) == before
+    assert sum(v for k, v in node.counters.items() if k.startswith(f"dropped:decode:{topic}")) == 1
+
+
+def test_bad_clock_and_control_are_dropped():
+    node = make_node()
+    keys = Keys("t")
+    node.handle(keys.swarm_topic("clock"), encode_message(ClockTick(10.0, 1.0)))
+    node.handle(keys.swarm_topic("clock"), encode_message(ClockTick(5.0, 1.0)))
+    node.handle(keys.swarm_topic("clock"), b"{not json")
+    node.handle(keys.swarm_topic("control"), b'{"command": "explode"}')
+    assert node.now == 10.0
+    assert node.counters["dropped:clock_backwards"] == 1
+    assert node.counters["dropped:decode:clock"] == 1
+    assert node.counters["dropped:decode:control"] == 1
+    assert not node.finished
