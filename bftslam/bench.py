@@ -2,7 +2,8 @@
 
 Targets (from the issues): incremental contract >= 100x the thesis-style reference on 2,000
 proposals; ``contract replay`` >= 20,000 proposals/s on one core; Ed25519 block verification as
-a share of raw libsodium verify; PGO time for 8 robots x 600 keyframes (batch and iSAM2).
+a share of raw libsodium verify; PGO time for 8 robots x 600 keyframes (batch and iSAM2); the
+real-time factor of ``bftslam swarm`` (>= 20x) and of an in-process run (>= 200x).
 Nothing here is asserted; the numbers are for people and closing notes.
 """
 
@@ -20,6 +21,45 @@ from rich.table import Table
 from bftslam.bench_contract import bench_incremental_vs_reference, bench_replay_throughput
 from bftslam.bench_ledger import bench_signature_verification
 from bftslam.bench_pgo import bench_pgo
+
+
+def bench_swarm(duration: float = 600.0, speed: float = 40.0) -> dict[str, Any]:
+    """Real-time factor of ``bftslam swarm`` (8 processes over Zenoh) asked to run at ``speed``.
+
+    The simulator only waits when it is ahead of ``speed``, so an overloaded machine shows up as
+    an achieved factor below ``speed``.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from bftslam.swarm import SwarmOptions, run_swarm
+
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = run_swarm(
+            SwarmOptions(duration=duration, speed=speed, out=Path(tmp) / "swarm", seed=1)
+        )
+    return {
+        "duration_s": duration,
+        "requested_speed": speed,
+        "realtime_factor": summary["realtime_factor"],
+        "rmse": summary["ape"]["rmse"],
+    }
+
+
+def bench_inprocess(duration: float = 2400.0) -> dict[str, Any]:
+    """Real-time factor of one 8-robot in-process run (same code on the in-memory bus)."""
+    from bftslam.inprocess import SwarmSpec, run_in_process
+    from simulator.scenario import default_scenario
+
+    spec = SwarmSpec(
+        default_scenario(), byzantine=(6, 7), attack="constant:9", seed=1, duration_s=duration
+    )
+    result = run_in_process(spec)
+    return {
+        "duration_s": duration,
+        "wall_s": result.wall_s,
+        "realtime_factor": result.realtime_factor,
+    }
 
 
 def _row(name: str, value: str, target: str, ok: bool | None) -> tuple[str, str, str, str]:
@@ -40,6 +80,8 @@ def run_all(quick: bool = False) -> tuple[list[tuple[str, str, str, str]], dict[
         ),
         ("ed25519", lambda: bench_signature_verification(200 if quick else 500)),
         ("pgo", lambda: bench_pgo(robots=8, keyframes=150 if quick else 600)),
+        ("inprocess", lambda: bench_inprocess(300.0 if quick else 2400.0)),
+        ("swarm", lambda: bench_swarm(120.0 if quick else 600.0, 40.0)),
     ]
     console = Console(stderr=True)
     for name, step in steps:
@@ -82,6 +124,24 @@ def run_all(quick: bool = False) -> tuple[list[tuple[str, str, str, str]], dict[
     ):
         if key in p:
             rows.append(_row(label, f"{p[key]:.3f} s", "", None))
+    i = raw["inprocess"]
+    rows.append(
+        _row(
+            f"in-process 8 robots, {i['duration_s']:.0f} s simulated",
+            f"{i['realtime_factor']:.0f}x real time",
+            ">= 200x",
+            i["realtime_factor"] >= 200,
+        )
+    )
+    w = raw["swarm"]
+    rows.append(
+        _row(
+            f"bftslam swarm, 8 node processes, asked for {w['requested_speed']:.0f}x",
+            f"{w['realtime_factor']:.1f}x real time",
+            ">= 20x",
+            w["realtime_factor"] >= 20,
+        )
+    )
     return rows, raw
 
 
