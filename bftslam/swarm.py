@@ -169,6 +169,12 @@ class SwarmWatcher:
                 self.final.add(parsed[0])
         self.changed.set()
 
+    def heads_agree(self) -> bool:
+        """True when every node's latest status names the same head."""
+        with self._lock:
+            heads = {s.get("head", {}).get("hash") for s in self.statuses.values()}
+        return len(heads) == 1
+
     def seen(self) -> set[int]:
         """Robots that published a status."""
         with self._lock:

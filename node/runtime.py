@@ -452,6 +452,8 @@ class NodeRuntime:
             self.counters["reorgs"] += 1
             self.counters["reorg_depth_max"] = max(self.counters["reorg_depth_max"], result.depth)
         self.counters["blocks_imported"] += len(accepted)
+        if self.finished:
+            self._publish_status(full=True)  # the final status follows late blocks
         if relay:
             for b in accepted:
                 self._publish("block", b.encode())

@@ -7,14 +7,26 @@
   the robot's own frame (``pose_0 = (0, 0, 0)``).
 - Scenes: a visit to a scene starts at the first keyframe whose true position lies within
   ``scene_radius`` of the centre and ends at the first keyframe outside. The robot's *anchor*
-  at the scene is its keyframe nearest the centre during its first visit (every visit with
-  ``reanchor_per_visit``); fixing it emits a ``SceneObservation``. Anchors are therefore
+  of a visit is its keyframe nearest the centre during that visit (``reanchor_per_visit``,
+  default; otherwise the first visit only); fixing it emits a ``SceneObservation``. A robot
+  keeps its ``anchors_per_scene`` most recent anchors per scene. Anchors are therefore
   keyframes already published.
-- Rendezvous: when two robots are within ``comm_range`` and both have an anchor at a scene,
-  and that pair of anchor vertices has not been measured at the scene yet, the sender is
-  elected with ``contracts.elect_sender`` on the edges already measured there and one
-  ``LoopClosureMeasurement`` is emitted: ``transform = inv(G_s) G_r * exp(n)``, ``G`` the true
-  keyframe poses and ``n ~ N(0, diag(st^2, st^2, sr^2))`` body-frame noise.
+- Rendezvous: when two robots are within ``comm_range`` and both have anchors at a scene, every
+  pair of their kept anchor vertices there that has not been measured yet is measured: the
+  sender is elected with ``contracts.elect_sender`` on the edges already measured at the scene
+  and one ``LoopClosureMeasurement`` is emitted, ``transform = inv(G_s) G_r * exp(n)``, ``G``
+  the true keyframe poses and ``n ~ N(0, diag(st^2, st^2, sr^2))`` body-frame noise. With
+  ``mutual_loop_closures`` (default) the other robot measures too: the reverse orientation
+  follows at once with its own noise (the contract's edges are directed, so both are distinct
+  proposals, each staked by its own sender).
+
+  Why (thesis scenario, 2400 s, seed 1): one first-visit anchor per robot and scene gives ~70
+  loop closures, all early, and a triangle only where the election happened to orient three
+  pairs cyclically (with 2 Byzantines 15 of ~36 honest ones were validated; secured RMSE
+  ~0.6-0.8 m). New anchors per visit put constraints late in the run too; pairing the 3 latest
+  anchors of both robots and measuring both orientations make every three honest robots that
+  met pairwise at a scene close a triangle (seed 1: ~1070 proposals, ~950 validated with no
+  Byzantine; with 2 Byzantines ~390 validated and the Byzantines run out of balance).
 """
 
 from __future__ import annotations
@@ -157,10 +169,14 @@ class FrontEnd:
                             continue
                         self._measured.add(key)
                         tail, head = elect_sender(vi, vj, self.edges[s])
-                        self.edges[s].append((tail, head))
-                        msg = self._measure(t, s, tail, head)
-                        self.loop_closures.append(msg)
-                        out.append(msg)
+                        orientations = [(tail, head)]
+                        if self.scenario.mutual_loop_closures:
+                            orientations.append((head, tail))
+                        for tail, head in orientations:
+                            self.edges[s].append((tail, head))
+                            msg = self._measure(t, s, tail, head)
+                            self.loop_closures.append(msg)
+                            out.append(msg)
         return out
 
     def _measure(self, t: float, s: int, tail: Vertex, head: Vertex) -> LoopClosureMeasurement:

@@ -25,7 +25,15 @@ at the measured values, ``Sigma = J diag(v_rot1, v_trans, v_rot2) J^T`` with
          [ trans cos rot1, sin rot1, 0],
          [ 1,              0,        1]]
 
-plus ``floor`` on the diagonal so it stays positive definite (body frame, row-major, 9 floats).
+plus ``floor`` on the diagonal so it stays positive definite (``increment_covariance``). That is
+the covariance of the *additive* error of ``(dx, dy, dtheta)`` in the frame of the increment's
+START pose. The stream and the back end use the project's convention instead (``contracts.se2``,
+GTSAM's ``BetweenFactorPose2``, g2o): the covariance of the right perturbation ``xi`` with
+``u = z exp(xi)``, i.e. in the frame of the increment's END pose. With ``z = u + e`` additively,
+``inv(z) u = (-R(-dtheta_z) e_xy, -e_theta)`` exactly, so ``sample_odometry`` returns
+``A Sigma A^T`` with ``A = diag(R(-dtheta_z), 1)`` (``right_perturbation_covariance``). Without
+it, a 0.5 rad turn in place (rot1 = 0: no lateral noise at the start frame) claimed a lateral
+std of 3e-5 m in the end frame against a real ~4e-4 m (mean whitened chi2 ~80 instead of 3).
 
 Calibration (``python -m simulator.calibrate``, docs/simulator.md): alphas of the fixed shape
 ``k * (1, 1, 1/3, 1/12)``; ``k`` bisected (in log) so that the thesis scenario's 8-robot dead
@@ -91,11 +99,33 @@ def increment_covariance(
     return (sxx, sxy, sxt, sxy, syy, syt, sxt, syt, stt)
 
 
+def right_perturbation_covariance(increment: Pose2, covariance: Matrix3) -> Matrix3:
+    """Turn the additive start-frame covariance of ``increment`` into the right-perturbation one.
+
+    ``A Sigma A^T`` with ``A = [[c, s, 0], [-s, c, 0], [0, 0, 1]]``, ``c, s`` the cosine and sine
+    of ``increment``'s rotation (see the module docstring); symmetric by construction.
+    """
+    c, s = math.cos(increment[2]), math.sin(increment[2])
+    a00, a01, a02, _, a11, a12, _, _, a22 = covariance
+    # rows of A Sigma: r0 = c * row0 + s * row1, r1 = -s * row0 + c * row1, r2 = row2
+    m00 = c * a00 + s * a01
+    m01 = c * a01 + s * a11
+    m02 = c * a02 + s * a12
+    m10 = -s * a00 + c * a01
+    m11 = -s * a01 + c * a11
+    m12 = -s * a02 + c * a12
+    xx = m00 * c + m01 * s
+    xy = -m00 * s + m01 * c
+    yy = -m10 * s + m11 * c
+    return (xx, xy, m02, xy, yy, m12, m02, m12, a22)
+
+
 def sample_odometry(u: Pose2, alphas: Alphas, rng: np.random.Generator) -> tuple[Pose2, Matrix3]:
     """Sample a noisy reading of the true body-frame increment ``u`` (Thrun table 5.6).
 
     Returns ``(noisy increment (dx, dy, dtheta), its 3x3 covariance)``; the covariance is
-    evaluated at the noisy reading, as a robot would (it never sees the true motion). Draws
+    evaluated at the noisy reading, as a robot would (it never sees the true motion), and given
+    in the right-perturbation convention (``right_perturbation_covariance``). Draws
     exactly three standard normals from ``rng``. ``trans_hat`` may come out negative (a small
     backward motion), as in the book.
     """
@@ -106,4 +136,5 @@ def sample_odometry(u: Pose2, alphas: Alphas, rng: np.random.Generator) -> tuple
     trans_hat = trans - math.sqrt(vt) * float(nt)
     rot2_hat = rot2 - math.sqrt(v2) * float(n2)
     noisy = compose_increment(rot1_hat, trans_hat, rot2_hat)
-    return noisy, increment_covariance(rot1_hat, trans_hat, rot2_hat, alphas)
+    additive = increment_covariance(rot1_hat, trans_hat, rot2_hat, alphas)
+    return noisy, right_perturbation_covariance(noisy, additive)

@@ -96,7 +96,11 @@ class Scenario:
     "right"); ``robots_are_obstacles`` makes robots avoid each other too.
     Front end: a keyframe every ``keyframe_distance`` travelled or ``keyframe_angle`` turned;
     a scene is seen within ``scene_radius``; robots talk within ``comm_range``;
-    ``reanchor_per_visit`` makes every visit to a scene a new anchor keyframe.
+    ``reanchor_per_visit`` makes every visit to a scene a new anchor keyframe (else only the
+    first visit anchors); a robot keeps its ``anchors_per_scene`` latest anchors per scene and a
+    rendezvous measures every unmeasured pair of them; ``mutual_loop_closures`` lets both robots
+    of a rendezvous propose their measurement (elected orientation first, see
+    ``simulator.frontend``).
     Noise: Thrun odometry ``odometry_alphas`` (a1..a4, table 5.6), loop-closure noise
     ``lc_sigma_translation`` / ``lc_sigma_rotation``.
     Stream: ``clock_period_s`` between ``ClockTick`` messages carrying ``clock_speed``;
@@ -126,8 +130,9 @@ class Scenario:
     keyframe_distance: float = 0.5
     keyframe_angle: float = 0.5
     scene_radius: float = 2.0
-    reanchor_per_visit: bool = False
-    anchors_per_scene: int = 1
+    reanchor_per_visit: bool = True
+    anchors_per_scene: int = 3
+    mutual_loop_closures: bool = True
     comm_range: float = 4.0
     odometry_alphas: tuple[float, float, float, float] = THESIS_ODOMETRY_ALPHAS
     lc_sigma_translation: float = 0.05
@@ -283,6 +288,7 @@ _PARSERS: dict[str, Callable[[Any], Any]] = {
     "robots_are_obstacles": _boolean,
     "reanchor_per_visit": _boolean,
     "anchors_per_scene": _integer,
+    "mutual_loop_closures": _boolean,
     "odometry_alphas": _vector(4),
 }
 

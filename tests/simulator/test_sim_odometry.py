@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from contracts.se2 import Pose2
+from contracts.se2 import Pose2, se2_between, wrap_angle
 from simulator.odometry import (
     compose_increment,
     decompose,
     increment_covariance,
     motion_variances,
+    right_perturbation_covariance,
     sample_odometry,
 )
 
@@ -66,3 +67,30 @@ def test_covariance_is_symmetric_positive_definite() -> None:
 def test_sampling_is_seeded() -> None:
     a = [sample_odometry((0.5, 0.0, 0.1), ALPHAS, np.random.default_rng(3)) for _ in range(2)]
     assert a[0] == a[1]
+
+
+@pytest.mark.parametrize(
+    "u", [(0.5, 0.0, 0.0), (0.45, 0.1, 0.4), (0.0, 0.0, 0.5), (0.0, 0.0, -0.5)]
+)
+def test_covariance_whitens_the_right_perturbation(u: Pose2) -> None:
+    # GTSAM / g2o convention: the error of a reading z is xi = Log(inv(z) u) ~ inv(z) u; the
+    # returned covariance must whiten it (mean squared Mahalanobis norm <= 3, the number of
+    # noisy directions), also for turns in place, where the start-frame covariance does not.
+    rng = np.random.default_rng(7)
+    d2 = []
+    for _ in range(4000):
+        z, cov = sample_odometry(u, ALPHAS, rng)
+        ex, ey, et = se2_between(z, u)
+        e = np.array([ex, ey, wrap_angle(et)])
+        d2.append(float(e @ np.linalg.solve(np.array(cov).reshape(3, 3), e)))
+    assert 1.5 < float(np.mean(d2)) < 3.3
+
+
+def test_right_perturbation_covariance_is_a_rotation() -> None:
+    sigma = np.array([[4.0, 0.5, 0.1], [0.5, 1.0, 0.2], [0.1, 0.2, 0.3]]) * 1e-4
+    theta = 0.7
+    c, s = math.cos(theta), math.sin(theta)
+    a = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    flat = tuple(float(v) for v in sigma.reshape(-1))
+    out = right_perturbation_covariance((0.1, 0.2, theta), flat)  # type: ignore[arg-type]
+    assert np.allclose(np.array(out).reshape(3, 3), a @ sigma @ a.T, atol=1e-15)

@@ -101,7 +101,7 @@ def test_loop_closures_measure_true_relative_pose(
     sc = sim.scenario
     gt = sim.keyframe_ground_truth
     seen_keyframes: set[tuple[int, int]] = set()
-    anchors: dict[tuple[int, str], int] = {}
+    anchors: dict[tuple[int, str], list[int]] = {}
     in_range: tuple[tuple[int, int], ...] = ()
     lcs: list[LoopClosureMeasurement] = []
     for m in stream:
@@ -109,14 +109,17 @@ def test_loop_closures_measure_true_relative_pose(
             seen_keyframes.add((m.robot, m.keyframe))
         elif isinstance(m, SceneObservation):
             assert (m.robot, m.keyframe) in seen_keyframes
-            assert (m.robot, m.scene) not in anchors  # one anchor per scene by default
-            anchors[(m.robot, m.scene)] = m.keyframe
+            kept = anchors.setdefault((m.robot, m.scene), [])
+            assert not kept or kept[-1] < m.keyframe  # a new anchor per visit by default
+            kept.append(m.keyframe)
         elif isinstance(m, ProximityGraph):
             in_range = m.edges
         elif isinstance(m, LoopClosureMeasurement):
             lcs.append(m)
-            assert anchors[(m.sender, m.scene)] == m.sender_keyframe
-            assert anchors[(m.receiver, m.scene)] == m.receiver_keyframe
+            # endpoints: among the anchors_per_scene latest anchors of each robot at the scene
+            recent = sc.anchors_per_scene
+            assert m.sender_keyframe in anchors[(m.sender, m.scene)][-recent:]
+            assert m.receiver_keyframe in anchors[(m.receiver, m.scene)][-recent:]
             assert (min(m.sender, m.receiver), max(m.sender, m.receiver)) in in_range
             truth = se2_between(
                 gt[m.sender][m.sender_keyframe], gt[m.receiver][m.receiver_keyframe]
@@ -133,9 +136,33 @@ def test_loop_closures_measure_true_relative_pose(
                 x, y, _ = gt[robot][kf]
                 assert math.hypot(x - spec.x, y - spec.y) <= sc.scene_radius
     assert len(lcs) >= 20
-    pairs = [(m.scene, frozenset((m.sender, m.receiver))) for m in lcs]
-    assert len(pairs) == len(set(pairs))  # one measurement per pair and scene
+    directed = [
+        (m.scene, (m.sender, m.sender_keyframe), (m.receiver, m.receiver_keyframe)) for m in lcs
+    ]
+    assert len(directed) == len(set(directed))  # one measurement per directed vertex pair
+    if sc.mutual_loop_closures:  # ... and both robots of a rendezvous measure
+        assert {(s, head, tail) for s, tail, head in directed} == set(directed)
     assert lcs == sim.loop_closures
+
+
+def test_single_anchor_mode_measures_each_pair_once() -> None:
+    sc = default_scenario().with_overrides(
+        reanchor_per_visit=False, anchors_per_scene=1, mutual_loop_closures=False
+    )
+    sim = Simulation(sc, seed=1)
+    anchors: dict[tuple[int, str], int] = {}
+    lcs: list[LoopClosureMeasurement] = []
+    for m in sim.run(1200.0):
+        if isinstance(m, SceneObservation):
+            assert (m.robot, m.scene) not in anchors  # first visit only
+            anchors[(m.robot, m.scene)] = m.keyframe
+        elif isinstance(m, LoopClosureMeasurement):
+            assert anchors[(m.sender, m.scene)] == m.sender_keyframe
+            assert anchors[(m.receiver, m.scene)] == m.receiver_keyframe
+            lcs.append(m)
+    assert lcs
+    pairs = [(m.scene, frozenset((m.sender, m.receiver))) for m in lcs]
+    assert len(pairs) == len(set(pairs))  # one measurement per robot pair and scene
 
 
 def test_election_lets_triangles_close(full_run: tuple[Simulation, list[Message]]) -> None:
@@ -157,3 +184,6 @@ def test_reanchoring_gives_more_anchors() -> None:
     obs = [m for m in sim.run(900.0) if isinstance(m, SceneObservation)]
     per = [(m.robot, m.scene) for m in obs]
     assert len(per) > len(set(per))
+    first = Simulation(sc.with_overrides(reanchor_per_visit=False), seed=1)
+    first_obs = [m for m in first.run(900.0) if isinstance(m, SceneObservation)]
+    assert len(first_obs) == len(set(per)) < len(obs)

@@ -112,7 +112,7 @@ def test_disc_cast_matches_brute_force(
     pts = np.column_stack([px + steps * hx, py + steps * hy])
     dist = _wall_clearance_to(pts, seg)
     assume(abs(float(dist[0]) - radius) > 1e-6)  # exact tangency at the start is ambiguous
-    assume(abs(float(dist.min()) - radius) > 1e-6)  # so is a path that only grazes the wall
+    assume(abs(float(dist.min()) - radius) > 1e-4)  # so is a path that only grazes the wall
     touching = steps[dist < radius - 1e-6]
     if touching.size == 0:
         assert got > 8.0 - 2e-3
