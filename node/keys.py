@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 ROOT = "bftslam"
 SWARM_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -83,14 +84,20 @@ class Keys:
 
     def parse(self, key: str) -> tuple[int | None, str] | None:
         """Return ``(robot or None, topic)`` for a key of this swarm, ``None`` otherwise."""
-        prefix = self.prefix + "/"
-        if not key.startswith(prefix):
-            return None
-        parts = key[len(prefix) :].split("/")
-        if len(parts) == 1 and parts[0] in SWARM_TOPICS:
-            return (None, parts[0])
-        if len(parts) == 3 and parts[0] == "robot" and parts[2] in ROBOT_TOPICS:
-            if not parts[1].isdigit() or len(parts[1]) > 5:
-                return None
-            return (int(parts[1]), parts[2])
+        return _parse(self.prefix, key)
+
+
+@lru_cache(maxsize=8192)
+def _parse(swarm_prefix: str, key: str) -> tuple[int | None, str] | None:
+    """``Keys.parse`` for ``swarm_prefix`` (cached: keys repeat endlessly)."""
+    prefix = swarm_prefix + "/"
+    if not key.startswith(prefix):
         return None
+    parts = key[len(prefix) :].split("/")
+    if len(parts) == 1 and parts[0] in SWARM_TOPICS:
+        return (None, parts[0])
+    if len(parts) == 3 and parts[0] == "robot" and parts[2] in ROBOT_TOPICS:
+        if not parts[1].isdigit() or len(parts[1]) > 5:
+            return None
+        return (int(parts[1]), parts[2])
+    return None

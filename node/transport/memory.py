@@ -60,6 +60,7 @@ class MemoryBus:
         self._queue: deque[Callable[[], None]] = deque()
         self._drop = drop
         self.delivered = 0
+        self._routes: dict[str, list[SampleHandler]] = {}
 
     def endpoint(self) -> MemoryTransport:
         """A new participant."""
@@ -68,9 +69,12 @@ class MemoryBus:
     def _publish(self, key: str, payload: bytes) -> None:
         if self._drop is not None and self._drop(key, payload):
             return
-        for expr, handler in self._subscribers:
-            if key_matches(expr, key):
-                self._queue.append(partial(handler, key, payload))
+        handlers = self._routes.get(key)
+        if handlers is None:
+            handlers = [h for expr, h in self._subscribers if key_matches(expr, key)]
+            self._routes[key] = handlers
+        for handler in handlers:
+            self._queue.append(partial(handler, key, payload))
 
     def _request(
         self,
@@ -118,6 +122,7 @@ class MemoryTransport:
     def subscribe(self, key_expr: str, on_sample: SampleHandler) -> None:
         """Register ``on_sample`` for ``key_expr``."""
         self._bus._subscribers.append((key_expr, on_sample))
+        self._bus._routes.clear()
 
     def serve(self, key_expr: str, on_query: QueryHandler) -> None:
         """Register a queryable."""
