@@ -48,10 +48,20 @@ class SwarmOptions:
     swarm: str = "swarm"
     scenario: str = "thesis"
     signer_limit: int | None = None
-    pgo_interval: float = 60.0
+    pgo_interval: float | None = None
     no_proximity_filter: bool = False
     startup_timeout_s: float = 60.0
     finish_timeout_s: float = 120.0
+
+    def pgo_interval_s(self) -> float:
+        """Simulated seconds between map optimisations: GNC is ~50x dearer than plain LM."""
+        if self.pgo_interval is not None:
+            return self.pgo_interval
+        return 600.0 if self.mode == "gnc" else 60.0
+
+    def finish_timeout(self) -> float:
+        """Wall seconds to wait for every node's final map (a GNC solve can take a minute)."""
+        return max(self.finish_timeout_s, 900.0) if self.mode == "gnc" else self.finish_timeout_s
 
     def byzantine_ids(self) -> tuple[int, ...]:
         """The last ``byzantine`` robot ids (thesis convention)."""
@@ -289,7 +299,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 "--seed",
                 str(opts.seed),
                 "--pgo-interval",
-                str(opts.pgo_interval),
+                str(opts.pgo_interval_s()),
                 "--zenoh-mode",
                 "client",
                 "--connect",

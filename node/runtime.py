@@ -65,6 +65,8 @@ log = logging.getLogger("bftslam.node")
 Mode = Literal["secured", "unsecured", "gnc"]
 MODES: tuple[Mode, ...] = ("secured", "unsecured", "gnc")
 MAX_JSON_BYTES = 1 << 16
+ROUTINE_DROPS = frozenset({"out_of_range", "tx:replay"})
+"""Drops that gossip produces all the time (counted, logged only at debug level)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,7 +163,7 @@ class NodeRuntime:
         self.pose_graph.add_robot(self.robot)
         self._own = _OwnOdometry()
         self._chunks: dict[int, dict[int, PoseGraphChunk]] = {}
-        self._relayed: dict[tuple[int, int], float] = {}
+        self._relayed: dict[int, float] = {}
         self._sync_pending: set[int] = set()
         self._schedule = _Schedule()
         self._estimate: MapEstimate | None = None
@@ -538,7 +540,7 @@ class NodeRuntime:
         )
 
     def _relay_pose_graphs(self, peer: int, peer_counts: dict[int, int]) -> None:
-        """Publish the chunks a neighbour lacks, at most once per robot per cooldown."""
+        """Publish the chunks a neighbour lacks, at most once per owner per cooldown."""
         for owner, chunks in sorted(self._chunks.items()):
             if owner == peer:
                 continue
@@ -546,10 +548,11 @@ class NodeRuntime:
             theirs = peer_counts.get(owner, 1)
             if theirs >= have:
                 continue
-            last = self._relayed.get((peer, owner))
+            # A publication reaches every neighbour at once, so the cooldown is per owner.
+            last = self._relayed.get(owner)
             if last is not None and self.now - last < self.config.relay_cooldown_s:
                 continue
-            self._relayed[(peer, owner)] = self.now
+            self._relayed[owner] = self.now
             for first in sorted(chunks):
                 chunk = chunks[first]
                 if first + len(chunk.entries) > theirs:
@@ -586,9 +589,12 @@ class NodeRuntime:
 
     def _maybe_produce_block(self) -> None:
         due = self.ledger.next_block_time_ms(self.robot)
-        if due is None or self._now_ms() < due:
+        now_ms = self._now_ms()
+        if due is None or now_ms < due:
             return
-        block = self.ledger.build_block(self.robot, self._seed, due)
+        # A chain that stalled (signer limit, partition) resumes at the current time, never
+        # with a back-dated timestamp: block times are when blocks were made.
+        block = self.ledger.build_block(self.robot, self._seed, max(due, now_ms))
         if block is None:
             return
         if self._import(block, relay=False):
@@ -749,7 +755,7 @@ class NodeRuntime:
     def _drop(self, reason: str, detail: str = "") -> None:
         """Count (and log once per reason) a dropped message; out-of-range is routine."""
         self.counters[f"dropped:{reason}"] += 1
-        if self.counters[f"dropped:{reason}"] == 1 and reason != "out_of_range":
+        if self.counters[f"dropped:{reason}"] == 1 and reason not in ROUTINE_DROPS:
             log.warning("robot %d dropped a message: %s %s", self.robot, reason, detail)
         else:
             log.debug("robot %d dropped a message: %s %s", self.robot, reason, detail)

@@ -58,7 +58,13 @@ def register(subparsers: Any) -> None:
         default=None,
         help="PoA signer limit (default floor(N/2)+1; 1 disables it)",
     )
-    p.add_argument("--pgo-interval", type=float, default=d.pgo_interval, metavar="S")
+    p.add_argument(
+        "--pgo-interval",
+        type=float,
+        default=None,
+        metavar="S",
+        help="simulated seconds between map optimisations (default 60, gnc 600)",
+    )
     p.add_argument(
         "--no-proximity-filter",
         action="store_true",
