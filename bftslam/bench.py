@@ -36,7 +36,9 @@ def bench_swarm(duration: float = 600.0, speed: float = 40.0) -> dict[str, Any]:
 
     with tempfile.TemporaryDirectory() as tmp:
         summary = run_swarm(
-            SwarmOptions(duration=duration, speed=speed, out=Path(tmp) / "swarm", seed=1)
+            SwarmOptions(
+                duration=duration, speed=speed, out=Path(tmp) / "swarm", seed=1, dashboard_port=None
+            )
         )
     return {
         "duration_s": duration,

@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "bftslam.commands.node",
     "bftslam.commands.simulate",
     "bftslam.commands.swarm",
+    "bftslam.commands.dashboard",
 )
 
 

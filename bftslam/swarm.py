@@ -50,6 +50,7 @@ class SwarmOptions:
     signer_limit: int | None = None
     pgo_interval: float | None = None
     no_proximity_filter: bool = False
+    dashboard_port: int | None = 8000
     startup_timeout_s: float = 60.0
     finish_timeout_s: float = 120.0
 
@@ -66,6 +67,16 @@ class SwarmOptions:
     def byzantine_ids(self) -> tuple[int, ...]:
         """The last ``byzantine`` robot ids (thesis convention)."""
         return tuple(range(self.robots - self.byzantine, self.robots))
+
+
+def port_free(port: int) -> bool:
+    """True when ``port`` can be bound on 127.0.0.1."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        return True
 
 
 def free_port() -> int:
@@ -256,6 +267,10 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         raise CliError("--byzantine must be between 0 and robots - 1")
     if opts.speed <= 0 or opts.duration <= 0:
         raise CliError("--speed and --duration must be positive")
+    if opts.dashboard_port is not None and not port_free(opts.dashboard_port):
+        raise CliError(
+            f"port {opts.dashboard_port} is in use: pick another with --port or use --no-dashboard"
+        )
     genesis_path, keys_dir = prepare(opts)
     keys = Keys(opts.swarm)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -283,6 +298,19 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 "--force",
             ],
         )
+        if opts.dashboard_port is not None:
+            supervisor.start(
+                "dashboard",
+                [
+                    "dashboard",
+                    "--swarm",
+                    opts.swarm,
+                    "--connect",
+                    endpoint,
+                    "--port",
+                    str(opts.dashboard_port),
+                ],
+            )
         for robot in range(opts.robots):
             argv = [
                 "node",
@@ -414,6 +442,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             supervisor.stop(f"node{robot}")
         supervisor.stop("simulator", "SIGINT")
         supervisor.stop("recorder", "SIGINT", timeout_s=60.0)
+        supervisor.stop("dashboard", "SIGINT")
         if transport is not None:
             transport.close()
         supervisor.stop("router")

@@ -70,7 +70,7 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="every node hears every other (radio range ignored)",
     )
-    p.add_argument("--port", type=int, default=8000, help="dashboard port (dashboard issue)")
+    p.add_argument("--port", type=int, default=8000, help="dashboard port (default %(default)s)")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     p.set_defaults(func=run)
@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         signer_limit=args.signer_limit,
         pgo_interval=args.pgo_interval,
         no_proximity_filter=args.no_proximity_filter,
+        dashboard_port=None if args.no_dashboard else args.port,
     )
     summary = run_swarm(opts)
     if args.json:

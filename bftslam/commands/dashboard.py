@@ -1,0 +1,105 @@
+"""``bftslam dashboard --swarm NAME --connect tcp/127.0.0.1:7447``: serve the web dashboard.
+
+Live: a Zenoh client subscribed to ``bftslam/<swarm>/**`` feeds the read model
+(``dashboard.service.LiveFeed``). ``--mcap run.mcap`` serves a recording instead (no Zenoh).
+The page is at ``http://HOST:PORT/``, the API under ``/api`` and its OpenAPI at ``/docs``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from bftslam.errors import CliError
+
+TOKEN_ENV = "BFTSLAM_DASHBOARD_TOKEN"
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``dashboard`` subcommand."""
+    p = subparsers.add_parser("dashboard", help="serve the web dashboard (live or a recording)")
+    p.add_argument("--swarm", metavar="NAME", help="swarm id (required live)")
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    p.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT", help="endpoint to listen on"
+    )
+    p.add_argument(
+        "--mode", choices=("peer", "client"), default=None, help="zenoh mode (default: client)"
+    )
+    p.add_argument("--zenoh-config", metavar="F", help="zenoh JSON5 configuration file")
+    p.add_argument("--mcap", metavar="FILE", help="serve this recording instead of a live swarm")
+    p.add_argument("--host", default="127.0.0.1", help="HTTP address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8000, help="HTTP port (default 8000)")
+    p.add_argument(
+        "--token",
+        default=os.environ.get(TOKEN_ENV),
+        help=f"require this bearer token on /api (default: ${TOKEN_ENV}; none)",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the read model (live or from the recording) and serve until a signal."""
+    from dashboard.app import Resource, create_app
+    from dashboard.read_model import ReadModel
+    from dashboard.service import LiveFeed, serve
+    from node.keys import Keys
+
+    if not 0 < args.port < 65536:
+        raise CliError(f"--port must be 1..65535, got {args.port}")
+    keys = None
+    if args.swarm is not None:
+        try:
+            keys = Keys(args.swarm)
+        except ValueError as exc:
+            raise CliError(f"--swarm: {exc}") from exc
+    resources: tuple[Resource, ...] = ()
+    closers: list[Callable[[], None]] = []
+    if args.mcap is not None:
+        path = Path(args.mcap)
+        if not path.is_file():
+            raise CliError(f"{path}: no such recording")
+        try:
+            model = ReadModel.from_mcap(path, args.swarm)
+        except (OSError, ValueError) as exc:
+            raise CliError(f"{path}: cannot read: {exc}") from exc
+        print(f"serving {path}: {model.messages} messages, {len(model.node_ids())} nodes")
+    else:
+        if keys is None:
+            raise CliError("--swarm is required (or --mcap to serve a recording)")
+        if not args.connect and not args.listen and not args.zenoh_config:
+            raise CliError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447) or --zenoh-config")
+        from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+
+        try:
+            settings = ZenohSettings(
+                mode=args.mode or ("client" if args.zenoh_config is None else None),
+                listen=tuple(args.listen),
+                connect=tuple(args.connect),
+                config_file=args.zenoh_config,
+            )
+            transport = ZenohTransport(settings)  # fails now (one line) if no router answers
+        except TransportError as exc:
+            raise CliError(str(exc)) from exc
+        model = ReadModel(keys.swarm)
+        live_keys = keys
+        resources = (lambda: LiveFeed(transport, live_keys, model),)
+        closers.append(transport.close)
+        print(f"dashboard for swarm {keys.swarm} via {', '.join(args.connect) or 'zenoh config'}")
+    app = create_app(model, token=args.token, resources=resources)
+    print(f"open http://{args.host}:{args.port}/  (API docs: /docs)", flush=True)
+    try:
+        serve(app, args.host, args.port)
+    finally:
+        for close in closers:  # idempotent; covers a server that failed before its lifespan
+            close()
+    return 0

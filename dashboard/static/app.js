@@ -1,0 +1,190 @@
+// bftslam dashboard: polls the REST API every second and draws the swarm. No dependencies.
+"use strict";
+
+const POLL_MS = 1000;
+const TOKEN = new URLSearchParams(location.search).get("token");
+const COLOURS = ["#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2", "#edc948",
+                 "#b07aa1", "#ff9da7", "#9c755f", "#bab0ac"];
+const colour = (robot) => COLOURS[robot % COLOURS.length];
+const state = { node: null, byzantine: new Set(), lcStatus: "" };
+
+async function api(path) {
+  const headers = TOKEN ? { Authorization: `Bearer ${TOKEN}` } : {};
+  const r = await fetch(path, { headers });
+  if (r.status === 404) return null;
+  if (!r.ok) throw new Error(`${path}: HTTP ${r.status}`);
+  return r.json();
+}
+
+function el(tag, attrs = {}, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k === "class") e.className = v; else if (k === "style") e.style.cssText = v;
+    else e.setAttribute(k, v);
+  }
+  for (const c of children) e.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  return e;
+}
+
+const short = (hex) => (hex ? hex.slice(0, 10) : "–");
+const fmt = (x, d = 1) => (x === null || x === undefined ? "–" : Number(x).toFixed(d));
+const robotLabel = (r) => (state.byzantine.has(r) ? `${r} ✕` : `${r}`);
+
+function renderPicker(nodes) {
+  const picker = document.getElementById("robot-picker");
+  const ids = nodes.map((n) => String(n.id));
+  const current = Array.from(picker.options).map((o) => o.value);
+  if (ids.join() !== current.join()) {
+    picker.replaceChildren(...ids.map((id) => el("option", { value: id }, robotLabel(+id))));
+  }
+  if (state.node === null && ids.length) state.node = +ids[0];
+  if (state.node !== null) picker.value = String(state.node);
+}
+
+function renderHeads(nodes, consensus) {
+  const agree = document.getElementById("agree");
+  const ok = consensus && consensus.heads_agree && consensus.state_roots_agree;
+  agree.textContent = consensus && consensus.nodes
+    ? (ok ? "heads agree" : (consensus.heads_agree ? "state roots differ" : "heads differ"))
+    : "no status yet";
+  agree.className = "badge " + (ok ? "ok" : consensus && consensus.nodes ? "bad" : "");
+  const rows = nodes.map((n) => el("tr", {},
+    el("td", { class: n.byzantine ? "byz" : "" },
+       el("span", { class: "swatch", style: `background:${colour(n.id)}` }), robotLabel(n.id)),
+    el("td", {}, n.head ? n.head.height : "–"),
+    el("td", { class: "mono" }, short(n.head && n.head.hash)),
+    el("td", { class: "mono" }, short(n.state_root)),
+    el("td", {}, n.mode || "–"),
+    el("td", {}, n.last_seen_t === null ? "–" : `t=${fmt(n.last_seen_t)} s`)));
+  document.querySelector("#heads tbody").replaceChildren(...rows);
+}
+
+function renderBars(rep) {
+  const box = document.getElementById("bars");
+  document.getElementById("rep-node").textContent = rep ? `(as node ${rep.node} sees it)` : "";
+  if (!rep) { box.replaceChildren(el("p", { class: "muted" }, "no status yet")); return; }
+  const maxRep = Math.max(1, ...rep.entries.map((e) => e.reputation));
+  const maxBal = Math.max(1, ...rep.entries.map((e) => e.balance));
+  const bar = (value, max, c) => el("div", { class: "bar" },
+    el("span", { style: `width:${(100 * Math.max(0, value)) / max}%;background:${c}` }),
+    el("em", {}, value));
+  box.replaceChildren(
+    el("div", { class: "bar-row muted small" }, el("span", {}, "robot"),
+       el("span", {}, "reputation"), el("span", {}, "balance")),
+    ...rep.entries.map((e) => el("div", { class: "bar-row" },
+      el("span", { class: e.byzantine ? "byz" : "" }, robotLabel(e.robot)),
+      bar(e.reputation, maxRep, colour(e.robot)), bar(e.balance, maxBal, colour(e.robot)))));
+}
+
+function renderLoopClosures(lcs) {
+  const counts = document.getElementById("lc-counts");
+  const body = document.querySelector("#lcs tbody");
+  if (!lcs) { counts.textContent = ""; body.replaceChildren(); return; }
+  const c = lcs.counts;
+  counts.textContent = `validated ${c.validated} · pending ${c.pending} · refused ${c.refused}`;
+  const items = lcs.items.slice(-100).reverse();
+  body.replaceChildren(...items.map((lc) => el("tr", {},
+    el("td", {}, lc.index),
+    el("td", {}, `${robotLabel(lc.sender)} → ${robotLabel(lc.receiver)}`),
+    el("td", {}, `${lc.sender_keyframe} / ${lc.receiver_keyframe}`),
+    el("td", { class: `st-${lc.status}` }, lc.status + (lc.reason ? ` (${lc.reason})` : "")),
+    el("td", {}, lc.security_level),
+    el("td", {}, lc.block_height === null ? "–" : lc.block_height))));
+}
+
+function drawMap(map, proximity) {
+  const canvas = document.getElementById("map");
+  const ctx = canvas.getContext("2d");
+  ctx.clearRect(0, 0, canvas.width, canvas.height);
+  if (!map) return;
+  const pts = [];
+  for (const t of [...map.estimate, ...map.ground_truth]) for (const p of t.poses) pts.push(p);
+  for (const p of map.positions) pts.push([0, p.x, p.y]);
+  if (!pts.length) return;
+  let [x0, x1, y0, y1] = [Infinity, -Infinity, Infinity, -Infinity];
+  for (const p of pts) { x0 = Math.min(x0, p[1]); x1 = Math.max(x1, p[1]);
+                         y0 = Math.min(y0, p[2]); y1 = Math.max(y1, p[2]); }
+  const pad = 24, span = Math.max(x1 - x0, y1 - y0, 1e-6);
+  const s = (Math.min(canvas.width, canvas.height) - 2 * pad) / span;
+  const X = (x) => pad + (x - x0) * s;
+  const Y = (y) => canvas.height - pad - (y - y0) * s;  // y up
+
+  const line = (poses, c, dash, width) => {
+    if (poses.length < 2) return;
+    ctx.beginPath(); ctx.setLineDash(dash); ctx.strokeStyle = c; ctx.lineWidth = width;
+    poses.forEach((p, i) => (i ? ctx.lineTo(X(p[1]), Y(p[2])) : ctx.moveTo(X(p[1]), Y(p[2]))));
+    ctx.stroke(); ctx.setLineDash([]);
+  };
+  for (const t of map.ground_truth) line(t.poses, colour(t.robot) + "99", [6, 5], 1);
+  for (const t of map.estimate) line(t.poses, colour(t.robot), [], 2);
+
+  const pos = new Map(map.positions.map((p) => [p.robot, p]));
+  if (proximity) {
+    ctx.strokeStyle = "#ffffff33"; ctx.lineWidth = 1;
+    for (const [a, b] of proximity.edges) {
+      const pa = pos.get(a), pb = pos.get(b);
+      if (!pa || !pb) continue;
+      ctx.beginPath(); ctx.moveTo(X(pa.x), Y(pa.y)); ctx.lineTo(X(pb.x), Y(pb.y)); ctx.stroke();
+    }
+  }
+  ctx.font = "12px system-ui, sans-serif";
+  for (const p of map.positions) {
+    const cx = X(p.x), cy = Y(p.y);
+    ctx.fillStyle = colour(p.robot);
+    ctx.beginPath(); ctx.arc(cx, cy, 6, 0, 2 * Math.PI); ctx.fill();
+    ctx.strokeStyle = "#fff"; ctx.lineWidth = 1.5; ctx.beginPath(); ctx.moveTo(cx, cy);
+    ctx.lineTo(cx + 11 * Math.cos(p.theta), cy - 11 * Math.sin(p.theta)); ctx.stroke();
+    if (state.byzantine.has(p.robot)) {
+      ctx.strokeStyle = "#f85149"; ctx.lineWidth = 2; ctx.beginPath();
+      ctx.moveTo(cx - 9, cy - 9); ctx.lineTo(cx + 9, cy + 9);
+      ctx.moveTo(cx + 9, cy - 9); ctx.lineTo(cx - 9, cy + 9); ctx.stroke();
+    }
+    ctx.fillStyle = "#e6e6e6"; ctx.fillText(robotLabel(p.robot), cx + 9, cy - 8);
+  }
+  const ape = document.getElementById("ape");
+  ape.textContent = map.ape
+    ? `APE rmse ${fmt(map.ape.rmse, 2)} m over ${map.ape.matched} keyframes · robots in map: ` +
+      `${map.included.join(", ") || "–"}`
+    : `no APE yet (${map.aligned ? "" : "not aligned; "}robots in map: ` +
+      `${map.included.join(", ") || "–"})`;
+  document.getElementById("legend").replaceChildren(...map.estimate.map((t) => el("span", {},
+    el("span", { class: "swatch", style: `background:${colour(t.robot)}` }), robotLabel(t.robot))));
+}
+
+async function poll() {
+  const conn = document.getElementById("conn");
+  try {
+    const [health, run, nodes, consensus, proximity] = await Promise.all([
+      api("/healthz"), api("/api/run"), api("/api/nodes"), api("/api/consensus"),
+      api("/api/proximity")]);
+    state.byzantine = new Set(run ? run.byzantine : nodes.filter((n) => n.byzantine).map((n) => n.id));
+    document.getElementById("swarm").textContent = health.swarm ? `swarm ${health.swarm}` : "";
+    document.getElementById("simtime").textContent =
+      health.sim_t === null ? "" : `t = ${fmt(health.sim_t)} s`;
+    renderPicker(nodes);
+    renderHeads(nodes, consensus);
+    let map = null, rep = null, lcs = null;
+    if (state.node !== null) {
+      const q = state.lcStatus ? `?status=${state.lcStatus}` : "";
+      [map, rep, lcs] = await Promise.all([
+        api(`/api/map?node=${state.node}`), api(`/api/reputation?node=${state.node}`),
+        api(`/api/nodes/${state.node}/loop-closures${q}`)]);
+    }
+    drawMap(map, proximity);
+    renderBars(rep);
+    renderLoopClosures(lcs);
+    conn.textContent = `live · ${health.messages} msgs`; conn.className = "badge ok";
+  } catch (err) {
+    conn.textContent = `error: ${err.message}`; conn.className = "badge bad";
+  } finally {
+    setTimeout(poll, POLL_MS);
+  }
+}
+
+document.getElementById("robot-picker").addEventListener("change", (e) => {
+  state.node = +e.target.value;
+});
+document.getElementById("lc-status").addEventListener("change", (e) => {
+  state.lcStatus = e.target.value;
+});
+poll();
