@@ -141,6 +141,9 @@ function drawMap(map, proximity) {
     }
     ctx.fillStyle = "#e6e6e6"; ctx.fillText(robotLabel(p.robot), cx + 9, cy - 8);
   }
+  // For people reading the DOM (and the browser test): what the last draw showed.
+  canvas.dataset.robots = String(map.positions.length);
+  canvas.dataset.draws = String((Number(canvas.dataset.draws) || 0) + 1);
   const ape = document.getElementById("ape");
   ape.textContent = map.ape
     ? `APE rmse ${fmt(map.ape.rmse, 2)} m over ${map.ape.matched} keyframes · robots in map: ` +

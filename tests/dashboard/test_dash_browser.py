@@ -1,0 +1,91 @@
+"""The dashboard page in a real browser: headless Debian chromium driven by Playwright.
+
+Starts a real `bftslam swarm` (processes over Zenoh) with its dashboard, loads the page, waits
+for the map to draw all robots and for the chain to grow, and saves a screenshot.
+"""
+
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+from bftslam.swarm import free_port
+
+pytestmark = pytest.mark.integration
+
+CHROMIUM = shutil.which("chromium")
+playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+
+
+@pytest.fixture
+def live_swarm(tmp_path):
+    port = free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bftslam",
+            "swarm",
+            "--duration",
+            "900",
+            "--speed",
+            "10",
+            "--byzantine",
+            "2",
+            "--no-proximity-filter",
+            "--port",
+            str(port),
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 90
+    url = f"http://127.0.0.1:{port}"
+    while True:  # readiness: the dashboard answers once the swarm has started it
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
+        try:
+            if httpx.get(f"{url}/healthz", timeout=1.0).json()["nodes"] == 8:
+                break
+        except (httpx.HTTPError, KeyError, ValueError):
+            pass
+        assert time.monotonic() < deadline, "the swarm's dashboard did not come up"
+        time.sleep(0.2)
+    yield url
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def max_height(page) -> int:
+    cells = page.locator("#heads tbody tr td:nth-child(2)").all_inner_texts()
+    return max((int(c) for c in cells if c.strip().isdigit()), default=-1)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
+def test_page_draws_the_live_swarm(live_swarm, tmp_path):
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        page.goto(live_swarm + "/")
+        page.wait_for_selector('canvas#map[data-robots="8"]', timeout=60_000)
+        assert page.locator("#heads tbody tr").count() == 8
+        first = max_height(page)
+        page.wait_for_function(
+            "h => Math.max(...[...document.querySelectorAll('#heads tbody tr td:nth-child(2)')]"
+            ".map(td => Number(td.textContent) || 0)) > h",
+            arg=first,
+            timeout=60_000,
+        )
+        assert max_height(page) > first
+        page.screenshot(path=str(tmp_path / "dashboard.png"))
+        browser.close()
+    assert (tmp_path / "dashboard.png").stat().st_size > 10_000
