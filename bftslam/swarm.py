@@ -52,7 +52,7 @@ class SwarmOptions:
     no_proximity_filter: bool = False
     dashboard_port: int | None = 8000
     startup_timeout_s: float = 60.0
-    finish_timeout_s: float = 120.0
+    finish_timeout_s: float = 600.0
 
     def pgo_interval_s(self) -> float:
         """Simulated seconds between map optimisations: GNC is ~50x dearer than plain LM."""
@@ -203,13 +203,17 @@ class SwarmWatcher:
 
 
 def _wait(
-    condition: Any, timeout_s: float, supervisor: Supervisor, watcher: SwarmWatcher | None = None
+    condition: Any,
+    timeout_s: float,
+    supervisor: Supervisor,
+    watcher: SwarmWatcher | None = None,
+    what: str = "the swarm to start",
 ) -> None:
     deadline = time.monotonic() + timeout_s
     while not condition():
         _check_children(supervisor)
         if time.monotonic() > deadline:
-            raise CliError("timed out waiting for the swarm to start (see the logs)")
+            raise CliError(f"timed out after {timeout_s:.0f} s waiting for {what} (see the logs)")
         if watcher is not None:
             watcher.changed.wait(0.2)
             watcher.changed.clear()
@@ -433,10 +437,17 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         )
         _wait(
             lambda: watcher.final >= set(range(opts.robots)),
-            opts.finish_timeout_s,
+            opts.finish_timeout(),
             supervisor,
             watcher,
+            what="every node's final map",
         )
+        # Blocks still in flight when the run ended may land after a node's final status; the
+        # node then publishes it again. Give the heads a moment to agree before stopping.
+        settle = time.monotonic() + 5.0
+        while time.monotonic() < settle and not watcher.heads_agree():
+            watcher.changed.wait(0.2)
+            watcher.changed.clear()
     finally:
         for robot in range(opts.robots):
             supervisor.stop(f"node{robot}")

@@ -93,7 +93,8 @@ class Trajectory(_Out):
     """``poses``: ``[keyframe, x, y, theta]`` rows, ascending keyframe."""
 
     robot: int
-    poses: list[tuple[int, float, float, float]]
+    poses: list[list[float]]
+    """``[keyframe, x, y, theta]`` rows (lists, not tuples: OpenAPI 3.1 has no tuple items)."""
 
 
 class RobotPosition(_Out):
@@ -139,7 +140,8 @@ class Proximity(_Out):
     """The latest proximity graph (``t`` ``None``: none yet)."""
 
     t: float | None
-    edges: list[tuple[int, int]]
+    edges: list[list[int]]
+    """``[a, b]`` pairs of robots in radio range, ``a < b``."""
 
 
 class NodeHead(_Out):

@@ -18,7 +18,7 @@ Trajs = dict[int, dict[int, tuple[float, float, float]]]
 
 def _trajectories(trajs: Trajs) -> list[Trajectory]:
     return [
-        Trajectory(robot=r, poses=[(kf, *pose) for kf, pose in sorted(kfs.items())])
+        Trajectory(robot=r, poses=[[kf, *pose] for kf, pose in sorted(kfs.items())])
         for r, kfs in sorted(trajs.items())
     ]
 

@@ -16,4 +16,4 @@ def get_proximity(model: ReadModelDep) -> Proximity:
     graph = model.proximity()
     if graph is None:
         return Proximity(t=None, edges=[])
-    return Proximity(t=graph.t, edges=[(a, b) for a, b in graph.edges])
+    return Proximity(t=graph.t, edges=[[a, b] for a, b in graph.edges])

@@ -18,11 +18,11 @@ from bftslam.swarm import free_port
 pytestmark = pytest.mark.integration
 
 CHROMIUM = shutil.which("chromium")
-playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
 
 
-@pytest.fixture
-def live_swarm(tmp_path):
+@pytest.fixture(scope="module")
+def live_swarm(tmp_path_factory):
+    tmp_path = tmp_path_factory.mktemp("live")
     port = free_port()
     proc = subprocess.Popen(
         [
@@ -70,8 +70,22 @@ def max_height(page) -> int:
     return max((int(c) for c in cells if c.strip().isdigit()), default=-1)
 
 
+def test_rest_api_of_a_live_swarm(live_swarm):
+    nodes = httpx.get(f"{live_swarm}/api/nodes").json()
+    assert sorted(n["id"] for n in nodes) == list(range(8))
+    assert httpx.get(f"{live_swarm}/api/nodes/99").status_code == 404
+    assert httpx.get(f"{live_swarm}/api/nodes/0/blocks", params={"limit": 0}).status_code == 422
+    assert httpx.get(f"{live_swarm}/api/map", params={"node": "x"}).status_code == 422
+    consensus = httpx.get(f"{live_swarm}/api/consensus").json()
+    assert consensus["nodes"] == 8
+    assert httpx.get(f"{live_swarm}/api/proximity").status_code == 200
+    reputation = httpx.get(f"{live_swarm}/api/reputation", params={"node": 0})
+    assert reputation.status_code == 200
+
+
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
 def test_page_draws_the_live_swarm(live_swarm, tmp_path):
+    playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
         page = browser.new_page(viewport={"width": 1400, "height": 1000})

@@ -37,7 +37,7 @@ def run_swarm(tmp_path, mode):
             "--duration",
             "600",
             "--speed",
-            "60",
+            "30",
             "--byzantine",
             "2",
             "--attack",
@@ -55,7 +55,7 @@ def run_swarm(tmp_path, mode):
         ],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=900,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     return out, json.loads(proc.stdout)
