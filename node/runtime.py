@@ -125,7 +125,6 @@ class _OwnOdometry:
     """This robot's keyframes as received from its sensor, and what was already signed."""
 
     entries: dict[int, OdometryEntry] = field(default_factory=dict)
-    times: dict[int, float] = field(default_factory=dict)
     signed_upto: int = 1  # keyframe 0 is the origin and never travels
 
 
@@ -175,7 +174,6 @@ class NodeRuntime:
         for tx in self.ledger.mempool_transactions():
             if tx.sender == self.robot:
                 self._nonce = max(self._nonce, tx.nonce + 1)
-        self.scene_observations: list[SceneObservation] = []
 
     # -- driver interface ------------------------------------------------------------------------
 
@@ -369,7 +367,7 @@ class NodeRuntime:
         elif isinstance(msg, LoopClosureMeasurement):
             self._on_measurement(msg)
         elif isinstance(msg, SceneObservation):
-            self.scene_observations.append(msg)
+            pass  # the contract matches scenes by the measurement's own fields
         else:
             self._drop("sensor:unexpected_type")
 
@@ -378,11 +376,9 @@ class NodeRuntime:
             self._drop("sensor:wrong_robot")
             return
         if msg.keyframe == 0:
-            self._own.times[0] = msg.t
             return
         entry: OdometryEntry = (msg.odometry, msg.covariance)
         self._own.entries[msg.keyframe] = entry
-        self._own.times[msg.keyframe] = msg.t
         try:
             self.pose_graph.add_keyframe(self.robot, msg.keyframe, msg.odometry, msg.covariance)
         except ValueError as exc:

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from bftslam.commands.zenoh_flags import add_zenoh_flags, zenoh_settings
 from bftslam.errors import CliError
 
 TOKEN_ENV = "BFTSLAM_DASHBOARD_TOKEN"
@@ -22,20 +23,7 @@ def register(subparsers: Any) -> None:
     """Add the ``dashboard`` subcommand."""
     p = subparsers.add_parser("dashboard", help="serve the web dashboard (live or a recording)")
     p.add_argument("--swarm", metavar="NAME", help="swarm id (required live)")
-    p.add_argument(
-        "--connect",
-        action="append",
-        default=[],
-        metavar="ENDPOINT",
-        help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
-    )
-    p.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT", help="endpoint to listen on"
-    )
-    p.add_argument(
-        "--mode", choices=("peer", "client"), default=None, help="zenoh mode (default: client)"
-    )
-    p.add_argument("--zenoh-config", metavar="F", help="zenoh JSON5 configuration file")
+    add_zenoh_flags(p, mode_flag="--mode", mode_help="zenoh mode (default: client)")
     p.add_argument("--mcap", metavar="FILE", help="serve this recording instead of a live swarm")
     p.add_argument("--host", default="127.0.0.1", help="HTTP address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="HTTP port (default 8000)")
@@ -78,15 +66,10 @@ def run(args: argparse.Namespace) -> int:
             raise CliError("--swarm is required (or --mcap to serve a recording)")
         if not args.connect and not args.listen and not args.zenoh_config:
             raise CliError("give --connect ENDPOINT (e.g. tcp/127.0.0.1:7447) or --zenoh-config")
-        from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+        from node.transport.zenoh_adapter import TransportError, ZenohTransport
 
         try:
-            settings = ZenohSettings(
-                mode=args.mode or ("client" if args.zenoh_config is None else None),
-                listen=tuple(args.listen),
-                connect=tuple(args.connect),
-                config_file=args.zenoh_config,
-            )
+            settings = zenoh_settings(args, "client" if args.zenoh_config is None else None)
             transport = ZenohTransport(settings)  # fails now (one line) if no router answers
         except TransportError as exc:
             raise CliError(str(exc)) from exc

@@ -10,10 +10,11 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from bftslam.commands.zenoh_flags import add_zenoh_flags, zenoh_settings
 from bftslam.errors import CliError
 from bftslam.recorder import Recorder
 from bftslam.shutdown import stop_on_signals
-from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+from node.transport.zenoh_adapter import TransportError, ZenohTransport
 
 
 def register(subparsers: Any) -> None:
@@ -21,23 +22,9 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("record", help="record a swarm's messages to an MCAP file")
     p.add_argument("--out", required=True, metavar="FILE", help="MCAP file to write")
     p.add_argument("--swarm", required=True, metavar="NAME", help="swarm id (genesis)")
-    p.add_argument(
-        "--connect",
-        action="append",
-        default=[],
-        metavar="ENDPOINT",
-        help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    add_zenoh_flags(
+        p, mode_flag="--mode", mode_help="zenoh mode (default: peer, or the config file's)"
     )
-    p.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT", help="endpoint to listen on"
-    )
-    p.add_argument(
-        "--mode",
-        choices=("peer", "client"),
-        default=None,
-        help="zenoh mode (default: peer, or the config file's)",
-    )
-    p.add_argument("--zenoh-config", metavar="F", help="zenoh JSON5 configuration file")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S wall seconds")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.set_defaults(func=run)
@@ -54,12 +41,7 @@ def run(args: argparse.Namespace) -> int:
         recorder = Recorder(args.swarm, out)
     except ValueError as exc:
         raise CliError(f"--swarm: {exc}") from exc
-    settings = ZenohSettings(
-        mode=args.mode,
-        listen=tuple(args.listen),
-        connect=tuple(args.connect),
-        config_file=args.zenoh_config,
-    )
+    settings = zenoh_settings(args)
     with stop_on_signals() as stop:
         try:
             transport = ZenohTransport(settings)

@@ -8,8 +8,14 @@ from bftslam.errors import CliError
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 
 
-def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str | None = None) -> None:
-    """Add the Zenoh flags to ``parser``."""
+def add_zenoh_flags(
+    parser: argparse.ArgumentParser,
+    default_mode: str | None = None,
+    mode_flag: str = "--zenoh-mode",
+    mode_help: str = "zenoh session mode (default: peer, or the config file's)",
+) -> None:
+    """Add the Zenoh flags to ``parser``; the mode lands in ``args.zenoh_mode`` whatever
+    ``mode_flag`` is called (``record`` and ``dashboard`` have no other ``--mode``)."""
     parser.add_argument(
         "--connect",
         action="append",
@@ -25,23 +31,28 @@ def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str | None = 
         help="zenoh endpoint to listen on (repeatable)",
     )
     parser.add_argument(
-        "--zenoh-mode",
+        mode_flag,
+        dest="zenoh_mode",
         choices=("peer", "client"),
         default=default_mode,
-        help="zenoh session mode (default: peer, or the config file's)",
+        help=mode_help,
     )
     parser.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration file")
+
+
+def zenoh_settings(args: argparse.Namespace, default_mode: str | None = None) -> ZenohSettings:
+    """``ZenohSettings`` from the flags; ``default_mode`` applies when no mode flag was given."""
+    return ZenohSettings(
+        mode=args.zenoh_mode or default_mode,  # type: ignore[arg-type]
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        config_file=args.zenoh_config,
+    )
 
 
 def open_transport(args: argparse.Namespace) -> ZenohTransport:
     """Open a Zenoh session from the flags; one-line ``CliError`` when it cannot."""
     try:
-        settings = ZenohSettings(
-            mode=args.zenoh_mode,
-            listen=tuple(args.listen),
-            connect=tuple(args.connect),
-            config_file=args.zenoh_config,
-        )
-        return ZenohTransport(settings)
+        return ZenohTransport(zenoh_settings(args))
     except (TransportError, ValueError) as exc:
         raise CliError(str(exc)) from exc
