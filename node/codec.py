@@ -12,6 +12,7 @@ Encodings are bijective on valid values: ``encode(decode(b)) == b`` whenever ``d
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 
@@ -246,7 +247,22 @@ def encode_proposal(p: LoopClosureProposal) -> bytes:
 
 
 def decode_proposal(data: bytes) -> LoopClosureProposal:
-    """Inverse of ``encode_proposal``; raises only ``DecodeError``."""
+    """Inverse of ``encode_proposal``; raises only ``DecodeError``.
+
+    Proposals are immutable, so decodings of identical bytes are memoised (bounded LRU): every
+    node executes every transaction, and again on a reorg.
+    """
+    if isinstance(data, bytes):
+        return _decode_proposal_bytes(data)
+    return _decode_proposal_uncached(data)
+
+
+@functools.lru_cache(maxsize=8192)
+def _decode_proposal_bytes(data: bytes) -> LoopClosureProposal:
+    return _decode_proposal_uncached(data)
+
+
+def _decode_proposal_uncached(data: bytes) -> LoopClosureProposal:
     r = Reader(data)
     r.header(MAGIC_PROPOSAL, (PROPOSAL_VERSION,))
     p = read_proposal(r)

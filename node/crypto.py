@@ -14,6 +14,7 @@ Key file (JSON)::
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
@@ -87,12 +88,24 @@ def public_key(seed: bytes) -> bytes:
 def verify(public_key: bytes, message: bytes, signature: bytes) -> bool:
     """True when ``signature`` is a valid Ed25519 signature of ``message`` by ``public_key``.
 
-    Never raises for a bad signature, a malformed key or wrong lengths: returns False.
+    Never raises for a bad signature, a malformed key or wrong lengths: returns False. The
+    answer for an exact ``(key, message, signature)`` triple is memoised (bounded LRU, see
+    ``VERIFY_CACHE_SIZE``): gossip delivers the same transaction and pose-graph chunk again
+    inside blocks, relays and echoes, and a verification is a pure function of the triple.
     """
     if len(public_key) != PUBLIC_KEY_SIZE or len(signature) != SIGNATURE_SIZE:
         return False
+    return _verify_exact(bytes(public_key), bytes(message), bytes(signature))
+
+
+VERIFY_CACHE_SIZE = 16384
+"""Triples remembered by ``verify`` (~ the transactions and chunks of a long 8-robot run)."""
+
+
+@functools.lru_cache(maxsize=VERIFY_CACHE_SIZE)
+def _verify_exact(public_key: bytes, message: bytes, signature: bytes) -> bool:
     try:
-        nacl.signing.VerifyKey(bytes(public_key)).verify(bytes(message), bytes(signature))
+        nacl.signing.VerifyKey(public_key).verify(message, signature)
     except (nacl.exceptions.BadSignatureError, nacl.exceptions.CryptoError, ValueError):
         return False
     return True

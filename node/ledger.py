@@ -153,6 +153,7 @@ class Ledger:
         self.equivocations: list[Equivocation] = []
         self.rejected_blocks: dict[str, int] = {}
         self.rejected_txs: dict[str, int] = {}
+        self._next_block_memo: tuple[tuple[bytes, int], int | None] | None = None
 
     # -- queries -------------------------------------------------------------------------------
 
@@ -492,13 +493,22 @@ class Ledger:
         return consensus.signer_allowed(self.genesis, recent, signer_id)
 
     def next_block_time_ms(self, signer_id: int) -> int | None:
-        """Earliest timestamp at which ``signer_id`` should sign on the head (None: may not)."""
-        if not self.can_sign(signer_id):
-            return None
+        """Earliest timestamp at which ``signer_id`` should sign on the head (None: may not).
+
+        A function of the head alone, so it is memoised per ``(head hash, signer)``: nodes ask
+        on every clock tick.
+        """
         head = self.head
-        return consensus.earliest_timestamp_ms(
-            self.genesis, head.timestamp_ms, head.height + 1, signer_id
-        )
+        memo_key = (head.hash, signer_id)
+        if self._next_block_memo is not None and self._next_block_memo[0] == memo_key:
+            return self._next_block_memo[1]
+        due = None
+        if self.can_sign(signer_id):
+            due = consensus.earliest_timestamp_ms(
+                self.genesis, head.timestamp_ms, head.height + 1, signer_id
+            )
+        self._next_block_memo = (memo_key, due)
+        return due
 
     def build_block(self, signer_id: int, seed: bytes, timestamp_ms: int) -> Block | None:
         """Build and sign a block on the head with mempool txs; None when not allowed.

@@ -21,6 +21,7 @@ the field); the robot id in a gossip key is the publishing robot.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 from collections import Counter
@@ -44,6 +45,7 @@ from node.messages import (
     ClockTick,
     KeyframeMsg,
     LoopClosureMeasurement,
+    Message,
     ProximityGraph,
     SceneObservation,
     decode_message,
@@ -67,6 +69,22 @@ MODES: tuple[Mode, ...] = ("secured", "unsecured", "gnc")
 MAX_JSON_BYTES = 1 << 16
 ROUTINE_DROPS = frozenset({"out_of_range", "tx:replay"})
 """Drops that gossip produces all the time (counted, logged only at debug level)."""
+
+
+def decode_broadcast(payload: bytes) -> Message:
+    """``decode_message`` for swarm-wide broadcasts (clock, proximity), memoised on the bytes.
+
+    Every node of a process (the in-process swarm, or a host running several nodes) receives the
+    same tick; messages are frozen, so one decoding serves them all. Errors are not memoised.
+    """
+    if isinstance(payload, bytes):
+        return _decode_broadcast_bytes(payload)
+    return decode_message(payload)
+
+
+@functools.lru_cache(maxsize=16)
+def _decode_broadcast_bytes(payload: bytes) -> Message:
+    return decode_message(payload)
 
 
 @dataclass(frozen=True, slots=True)
@@ -302,7 +320,7 @@ class NodeRuntime:
 
     def _handle_swarm(self, topic: str, payload: bytes) -> None:
         if topic == "clock":
-            msg = decode_message(payload)
+            msg = decode_broadcast(payload)
             if not isinstance(msg, ClockTick):
                 self._drop("decode:clock", "not a clock tick")
                 return
@@ -313,7 +331,7 @@ class NodeRuntime:
             self.clock_seen = True
             self._tick()
         elif topic == "proximity":
-            msg = decode_message(payload)
+            msg = decode_broadcast(payload)
             if not isinstance(msg, ProximityGraph):
                 self._drop("decode:proximity", "not a proximity graph")
                 return

@@ -26,6 +26,9 @@ class LedgerState:
         """Per contract proposal index: ``(tx id, block height)``."""
         self.validated_at: dict[int, int] = {}
         """Contract proposal index -> height of the block that validated it (provenance only)."""
+        self._root: bytes | None = None
+        """``state_root()`` memo; every mutation goes through ``apply_transaction``, which
+        clears it."""
 
     def next_nonce(self, sender: int) -> int:
         """Nonce the next transaction of ``sender`` must carry."""
@@ -45,6 +48,7 @@ class LedgerState:
         if tx.kind != TxKind.PROPOSE_LOOP_CLOSURE:  # pragma: no cover - single kind today
             raise InvalidTransaction("unknown_kind")
         proposal = tx.proposal()
+        self._root = None
         self.nonces[tx.sender] = expected + 1
         outcome = self.contract.propose(proposal)
         self.proposal_txs.append((tx.tx_id, height))
@@ -59,11 +63,15 @@ class LedgerState:
         other.nonces = dict(self.nonces)
         other.proposal_txs = list(self.proposal_txs)
         other.validated_at = dict(self.validated_at)
+        other._root = self._root
         return other
 
     def state_root(self) -> bytes:
-        """Canonical digest of the state."""
+        """Canonical digest of the state (memoised until the next transaction)."""
+        if self._root is not None:
+            return self._root
         w = Writer().u8(STATE_ROOT_VERSION).u32(len(self.nonces))
         for robot in sorted(self.nonces):
             w.u16(robot).u64(self.nonces[robot])
-        return crypto.sha256(w.getvalue() + self.contract.encode_state())
+        self._root = crypto.sha256(w.getvalue() + self.contract.encode_state())
+        return self._root
