@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "bftslam.commands.simulate",
     "bftslam.commands.swarm",
     "bftslam.commands.dashboard",
+    "bftslam.commands.experiment",
 )
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
+from contracts import ContractParams
 from node import crypto
 from node.attacks import parse_attack
 from node.genesis import Genesis, make_dev_genesis
@@ -44,12 +45,16 @@ class SwarmSpec:
     signer_limit: int | None = None
     proximity_filter: bool = True
     node_overrides: dict[str, Any] = field(default_factory=dict)
+    contract: ContractParams | None = None
+    """Contract parameters of the genesis (default: ``ContractParams()``)."""
 
     def genesis(self) -> Genesis:
         """Dev genesis for ``scenario.n_robots`` robots (deterministic dev keys)."""
         extra: dict[str, Any] = {}
         if self.signer_limit is not None:
             extra["signer_limit"] = self.signer_limit
+        if self.contract is not None:
+            extra["contract_params"] = self.contract
         return make_dev_genesis(self.scenario.n_robots, swarm=self.swarm, **extra)
 
     def node_config(self, robot: int) -> NodeConfig:

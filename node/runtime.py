@@ -100,6 +100,11 @@ class NodeConfig:
     status_interval_s: float = 5.0
     full_status_interval_s: float = 60.0
     pgo_interval_s: float = 60.0
+    pgo_on_finish: bool = True
+    """Optimise once more at ``finish`` (experiments turn it off and optimise per mode)."""
+    prior_loop_closures: tuple[LoopClosureEdge, ...] = ()
+    """Loop closures added to every optimisation whatever the mode (the thesis's artificial
+    initial loop closure between each honest robot and robot 0; none by default)."""
     posegraph_interval_s: float = 5.0
     relay_cooldown_s: float = 10.0
     max_mempool_push: int = 256
@@ -311,7 +316,8 @@ class NodeRuntime:
         if self.finished:
             return
         self.finished = True
-        self._run_pgo(final=True)
+        if self.config.pgo_on_finish:
+            self._run_pgo(final=True)
         self._publish_status(full=True)
         if self._store is not None:
             self._store.save_mempool(self.ledger.mempool_transactions())
@@ -346,7 +352,7 @@ class NodeRuntime:
             return
         try:
             data = json.loads(payload)
-        except (UnicodeDecodeError, json.JSONDecodeError):
+        except (ValueError, RecursionError):  # bad UTF-8 or JSON, huge integers, deep nesting
             self._drop("decode:control", "invalid JSON")
             return
         if isinstance(data, dict) and data.get("command") == "finish":
@@ -629,14 +635,14 @@ class NodeRuntime:
 
     # -- mapping -----------------------------------------------------------------------------------
 
-    def usable_loop_closures(self) -> list[LoopClosureProposal]:
-        """The loop closures this node's mode lets into its map.
+    def usable_loop_closures(self, mode: Mode | None = None) -> list[LoopClosureProposal]:
+        """The loop closures ``mode`` (default: this node's) lets into its map.
 
         ``secured``: validated by the contract on the canonical chain. ``unsecured`` and ``gnc``:
         every proposal the node knows (on chain and not refused, or in the mempool).
         """
         contract = self.ledger.state.contract
-        if self.config.mode == "secured":
+        if (mode or self.config.mode) == "secured":
             return [r.proposal for r in contract.records if r.status is Status.VALIDATED]
         seen = set()
         out = []
@@ -654,28 +660,40 @@ class NodeRuntime:
                 out.append(p)
         return out
 
-    def _run_pgo(self, final: bool) -> None:
-        proposals = self.usable_loop_closures()
-        edges = [LoopClosureEdge.from_proposal(p) for p in proposals]
-        try:
-            estimate = self._optimise(
-                self.pose_graph,
-                edges,
-                anchor_robot=self.robot,
-                robust="gnc" if self.config.mode == "gnc" else "none",
-            )
-        except (RuntimeError, ValueError) as exc:  # GTSAM raises RuntimeError subclasses
-            self._drop("pgo:failed", str(exc))
-            return
-        self._estimate = estimate
-        self.counters["pgo_runs"] += 1
+    def optimise_map(self, mode: Mode | None = None) -> tuple[MapEstimate, list[LoopClosureEdge]]:
+        """Optimise this node's pose graph as ``mode`` (default: this node's) would.
+
+        Returns the estimate and the loop-closure edges it was given (``used_loop_closures``
+        index them): the usable proposals, then ``config.prior_loop_closures``. Pure in the
+        node's state, so an experiment may ask for every mode at the end of one run. Raises
+        ``RuntimeError`` / ``ValueError`` from GTSAM.
+        """
+        mode = mode or self.config.mode
+        edges = [LoopClosureEdge.from_proposal(p) for p in self.usable_loop_closures(mode)]
+        edges.extend(self.config.prior_loop_closures)
+        estimate = self._optimise(
+            self.pose_graph,
+            edges,
+            anchor_robot=self.robot,
+            robust="gnc" if mode == "gnc" else "none",
+        )
+        return estimate, edges
+
+    def estimate_json(
+        self,
+        estimate: MapEstimate,
+        edges: list[LoopClosureEdge],
+        mode: Mode | None = None,
+        final: bool = False,
+    ) -> dict[str, Any]:
+        """The ``estimate`` document of an ``optimise_map`` result (poses ``[kf, x, y, th]``)."""
         used = [edges[i] for i in estimate.used_loop_closures]
-        self.latest_estimate_json = {
+        return {
             "type": "estimate",
             "v": 1,
             "robot": self.robot,
             "t": self.now,
-            "mode": self.config.mode,
+            "mode": mode or self.config.mode,
             "anchor": self.robot,
             "poses": {
                 str(robot): [[kf, *pose] for kf, pose in sorted(poses.items())]
@@ -689,6 +707,16 @@ class NodeRuntime:
             ],
             "final": final,
         }
+
+    def _run_pgo(self, final: bool) -> None:
+        try:
+            estimate, edges = self.optimise_map()
+        except (RuntimeError, ValueError) as exc:  # GTSAM raises RuntimeError subclasses
+            self._drop("pgo:failed", str(exc))
+            return
+        self._estimate = estimate
+        self.counters["pgo_runs"] += 1
+        self.latest_estimate_json = self.estimate_json(estimate, edges, final=final)
         self._publish("estimate", json.dumps(self.latest_estimate_json).encode())
 
     # -- status ------------------------------------------------------------------------------------

@@ -105,7 +105,7 @@ def load_run(path: str | Path) -> RunData:
     data = RunData(path=p)
     try:
         for topic, log_ns, record in read_run(p):
-            _ingest(data, topic, log_ns, record)
+            ingest(data, topic, log_ns, record)
     except (OSError, ValueError, McapError) as exc:
         if isinstance(exc, RunDataError):
             raise
@@ -113,7 +113,8 @@ def load_run(path: str | Path) -> RunData:
     return data
 
 
-def _ingest(data: RunData, topic: str, log_ns: int, record: dict[str, Any]) -> None:
+def ingest(data: RunData, topic: str, log_ns: int, record: dict[str, Any]) -> None:
+    """Add one recorded message (``topic``, log time, decoded JSON record) to ``data``."""
     data.messages += 1
     data.first_log_ns = log_ns if data.first_log_ns is None else min(data.first_log_ns, log_ns)
     data.last_log_ns = log_ns if data.last_log_ns is None else max(data.last_log_ns, log_ns)

@@ -1,0 +1,163 @@
+"""One experiment run: a seeded in-process swarm, evaluated from the observer node in every mode.
+
+``run_one(spec)`` builds the ``SwarmSpec`` (dev genesis with the spec's security threshold,
+the last ``byzantine`` robots running ``attack``), runs it on the in-memory bus with periodic
+PGO off (only the end-of-run map is scored), then for each mode of ``spec.modes``:
+
+- ``secured`` / ``unsecured`` / ``gnc``: ``NodeRuntime.optimise_map(mode)`` on the observer
+  (robot 0, the lowest honest id), exactly what a node in that mode publishes at ``finish``;
+- ``deadreckoning``: every robot's own odometry composed from its true initial pose (no loop
+  closures, no optimisation).
+
+and scores it with ``bftslam.evaluation.run.evaluate`` (the evaluation of recorded swarms): one
+joint SE(2) alignment, coverage, loop-closure statistics, reputation. The result holds one
+``summary`` per mode, with no wall-clock values, so a seed reproduces it bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from bftslam.evaluation.run import RunData, RunEvaluation, evaluate, ingest
+from bftslam.experiment.suite import RunSpec
+from bftslam.inprocess import InProcessResult, SwarmSpec, run_in_process
+from contracts import ContractParams
+from contracts.se2 import se2_between, se2_compose
+from node.mapping.pose_graph import LoopClosureEdge
+from node.runtime import Mode, NodeRuntime
+
+OBSERVER = 0
+"""The node whose map is scored: robot 0 is honest in every suite (Byzantines are the last
+ids)."""
+
+_EVALUATED_TOPICS = ("/groundtruth", "/sensor")
+_WALL_KEYS = ("wall_s", "realtime_factor")
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """``summaries[mode]`` (evaluation summary, deterministic), ``maps[mode]`` (observer's poses
+    ``robot -> [[kf, x, y, theta], ...]``), ground truth in the same shape, and timings."""
+
+    spec: RunSpec
+    summaries: dict[str, dict[str, Any]]
+    maps: dict[str, dict[str, list[list[float]]]]
+    ground_truth: dict[str, list[list[float]]]
+    sim_wall_s: float
+    wall_s: float
+
+
+def swarm_spec(spec: RunSpec) -> SwarmSpec:
+    """The in-process swarm of ``spec`` (periodic PGO off; the observer optimises at the end)."""
+    overrides: dict[str, Any] = {"pgo_interval_s": float("inf"), "pgo_on_finish": False}
+    if spec.initial_loop_closures:
+        overrides["prior_loop_closures"] = initial_loop_closures(spec)
+    return SwarmSpec(
+        scenario=spec.scenario,
+        byzantine=spec.byzantine_ids,
+        attack=None if spec.attack == "none" else spec.attack,
+        seed=spec.seed,
+        duration_s=spec.duration_s,
+        swarm=f"exp{spec.seed}",
+        node_overrides=overrides,
+        contract=ContractParams(security_threshold=spec.security_threshold),
+    )
+
+
+def initial_loop_closures(spec: RunSpec) -> tuple[LoopClosureEdge, ...]:
+    """The thesis's artificial loop closure from robot 0's first keyframe to each honest robot's
+    (its true relative pose, default loop-closure noise)."""
+    poses = spec.scenario.initial_poses
+    if not poses:
+        return ()
+    byzantine = set(spec.byzantine_ids)
+    return tuple(
+        LoopClosureEdge(0, 0, r, 0, se2_between(poses[0], poses[r]))
+        for r in range(1, spec.robots)
+        if r not in byzantine
+    )
+
+
+def run_one(spec: RunSpec) -> RunOutcome:
+    """Run ``spec`` and evaluate it in each of its modes."""
+    start = time.perf_counter()
+    data = RunData(path=_virtual_path(spec))
+
+    def tap(key: str, payload: bytes, t: float) -> None:
+        if key.endswith(_EVALUATED_TOPICS):
+            ingest(data, key, round(t * 1e9), json.loads(payload))
+
+    result = run_in_process(swarm_spec(spec), tap=tap)
+    sim_wall = time.perf_counter() - start
+    observer = result.nodes[OBSERVER]
+    data.run = {
+        "mode": None,
+        "robots": spec.robots,
+        "byzantine": list(spec.byzantine_ids),
+        "attack": spec.attack,
+        "duration_s": spec.duration_s,
+        "seed": spec.seed,
+    }
+    data.full_status[OBSERVER] = observer.status_json(full=True)
+    data.last_status = {r: n.status_json(full=False) for r, n in sorted(result.nodes.items())}
+    summaries: dict[str, dict[str, Any]] = {}
+    maps: dict[str, dict[str, list[list[float]]]] = {}
+    for mode in spec.modes:
+        document = _estimate(mode, observer, result)
+        data.estimates[OBSERVER] = document
+        data.run["mode"] = mode
+        evaluation = evaluate(data, OBSERVER)
+        summaries[mode] = _deterministic(evaluation)
+        maps[mode] = document["poses"]
+    truth = {
+        str(r): [[kf, *pose] for kf, pose in sorted(kfs.items())]
+        for r, kfs in sorted(data.ground_truth.items())
+    }
+    return RunOutcome(spec, summaries, maps, truth, sim_wall, time.perf_counter() - start)
+
+
+def _estimate(mode: str, observer: NodeRuntime, result: InProcessResult) -> dict[str, Any]:
+    if mode == "deadreckoning":
+        return _dead_reckoning(observer, result)
+    node_mode: Mode = mode  # type: ignore[assignment]
+    estimate, edges = observer.optimise_map(node_mode)
+    return observer.estimate_json(estimate, edges, node_mode, final=True)
+
+
+def _dead_reckoning(observer: NodeRuntime, result: InProcessResult) -> dict[str, Any]:
+    """Every robot's odometry from its true initial pose: ``T_world(kf) = P0 * odom(kf)``."""
+    sim = result.simulation
+    initial = sim.true_initial_poses
+    poses = {
+        str(robot): [[kf, *se2_compose(initial[robot], pose)] for kf, pose in sorted(kfs.items())]
+        for robot, kfs in sorted(sim.keyframe_odometry.items())
+    }
+    return {
+        "type": "estimate",
+        "v": 1,
+        "robot": observer.robot,
+        "t": observer.now,
+        "mode": "deadreckoning",
+        "anchor": None,
+        "poses": poses,
+        "included": sorted(int(r) for r in poses),
+        "excluded": [],
+        "loop_closures": [],
+        "final": True,
+    }
+
+
+def _deterministic(evaluation: RunEvaluation) -> dict[str, Any]:
+    """The summary without wall-clock values and without the (virtual) recording path."""
+    summary = {k: v for k, v in evaluation.summary.items() if k not in _WALL_KEYS}
+    summary.pop("recording", None)
+    return summary
+
+
+def _virtual_path(spec: RunSpec) -> Any:
+    from pathlib import Path
+
+    return Path(f"<in-process {spec.run_id}>")
