@@ -3,7 +3,8 @@
 Targets (from the issues): incremental contract >= 100x the thesis-style reference on 2,000
 proposals; ``contract replay`` >= 20,000 proposals/s on one core; Ed25519 block verification as
 a share of raw libsodium verify; PGO time for 8 robots x 600 keyframes (batch and iSAM2); the
-real-time factor of ``bftslam swarm`` (>= 20x) and of an in-process run (>= 200x).
+real-time factor of ``bftslam swarm`` (>= 20x) and of an in-process experiment run (>= 200x);
+the wall time of the whole ``thesis`` experiment suite (< 10 minutes on 2 cores).
 Nothing here is asserted; the numbers are for people and closing notes.
 """
 
@@ -49,18 +50,56 @@ def bench_swarm(duration: float = 600.0, speed: float = 40.0) -> dict[str, Any]:
 
 
 def bench_inprocess(duration: float = 2400.0) -> dict[str, Any]:
-    """Real-time factor of one 8-robot in-process run (same code on the in-memory bus)."""
-    from bftslam.inprocess import SwarmSpec, run_in_process
+    """Real-time factor of one 8-robot in-process experiment run (2 Byzantine, constant:9),
+    scored in secured mode: the configuration of ``bftslam experiment``."""
+    from bftslam.experiment.single import run_one
+    from bftslam.experiment.suite import RunSpec
     from simulator.scenario import default_scenario
 
-    spec = SwarmSpec(
-        default_scenario(), byzantine=(6, 7), attack="constant:9", seed=1, duration_s=duration
+    spec = RunSpec(
+        suite="bench",
+        study="byzantine",
+        scenario=default_scenario(),
+        robots=8,
+        byzantine=2,
+        attack="constant:9",
+        seed=1,
+        modes=("secured",),
+        duration_s=duration,
     )
-    result = run_in_process(spec)
+    outcome = run_one(spec)
     return {
         "duration_s": duration,
+        "wall_s": outcome.wall_s,
+        "sim_wall_s": outcome.sim_wall_s,
+        "realtime_factor": duration / outcome.wall_s,
+    }
+
+
+def bench_thesis_suite(seeds: int = 5, duration: float | None = None) -> dict[str, Any]:
+    """Wall time of the whole ``thesis`` suite on every core (``bftslam experiment thesis``)."""
+    import dataclasses
+    import os
+    import tempfile
+    from pathlib import Path
+
+    from bftslam.experiment.runner import run_suite
+    from bftslam.experiment.suite import load_suite
+
+    suite = load_suite("thesis")
+    if duration is not None:
+        studies = tuple(dataclasses.replace(s, duration_s=duration) for s in suite.studies)
+        suite = dataclasses.replace(suite, studies=studies)
+    with tempfile.TemporaryDirectory() as tmp:
+        result = run_suite(suite, Path(tmp), seeds=seeds, console=Console(stderr=True, quiet=True))
+    runs = len(suite.runs(seeds))
+    return {
+        "seeds": seeds,
+        "runs": runs,
+        "jobs": os.cpu_count(),
+        "failures": len(result.failures),
         "wall_s": result.wall_s,
-        "realtime_factor": result.realtime_factor,
+        "duration_s": duration or suite.studies[0].duration_s,
     }
 
 
@@ -69,7 +108,9 @@ def _row(name: str, value: str, target: str, ok: bool | None) -> tuple[str, str,
     return (name, value, target, verdict)
 
 
-def run_all(quick: bool = False) -> tuple[list[tuple[str, str, str, str]], dict[str, Any]]:
+def run_all(
+    quick: bool = False, skip_suite: bool = False
+) -> tuple[list[tuple[str, str, str, str]], dict[str, Any]]:
     """Run every benchmark; return table rows and the raw results."""
     raw: dict[str, Any] = {}
     rows = []
@@ -85,6 +126,13 @@ def run_all(quick: bool = False) -> tuple[list[tuple[str, str, str, str]], dict[
         ("inprocess", lambda: bench_inprocess(300.0 if quick else 2400.0)),
         ("swarm", lambda: bench_swarm(120.0 if quick else 600.0, 40.0)),
     ]
+    if not skip_suite:
+        steps.append(
+            (
+                "thesis_suite",
+                lambda: bench_thesis_suite(1, 300.0) if quick else bench_thesis_suite(),
+            )
+        )
     console = Console(stderr=True)
     for name, step in steps:
         with console.status(f"benchmark: {name}"):
@@ -135,6 +183,17 @@ def run_all(quick: bool = False) -> tuple[list[tuple[str, str, str, str]], dict[
             i["realtime_factor"] >= 200,
         )
     )
+    if "thesis_suite" in raw:
+        t = raw["thesis_suite"]
+        rows.append(
+            _row(
+                f"thesis suite, {t['seeds']} seeds ({t['runs']} runs of {t['duration_s']:.0f} s), "
+                f"{t['jobs']} jobs",
+                f"{t['wall_s'] / 60:.1f} min ({t['failures']} failed)",
+                "< 10 min (5 seeds)",
+                t["wall_s"] < 600 if t["seeds"] == 5 and t["duration_s"] >= 2400 else None,
+            )
+        )
     w = raw["swarm"]
     rows.append(
         _row(
@@ -152,8 +211,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bftslam.bench")
     parser.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
     parser.add_argument("--json", metavar="FILE", help="also write raw results as JSON")
+    parser.add_argument(
+        "--skip-suite", action="store_true", help="leave out the thesis suite (~10 minutes)"
+    )
     args = parser.parse_args(argv)
-    rows, raw = run_all(quick=args.quick)
+    rows, raw = run_all(quick=args.quick, skip_suite=args.skip_suite)
     table = Table(title="bftslam benchmarks (one run on this machine)")
     for column in ("benchmark", "measured", "target", ""):
         table.add_column(column)

@@ -1,4 +1,4 @@
-"""Batch pose-graph optimisation with GTSAM (Levenberg-Marquardt, or GNC-TLS over LM).
+"""Batch pose-graph optimisation with GTSAM (Levenberg-Marquardt, or GNC-TLS).
 
 The factor graph (Dellaert & Kaess, "Factor Graphs for Robot Perception", 2017, sec. 2) has one
 ``Pose2`` variable per keyframe of every robot in the anchor's component, a ``PriorFactorPose2``
@@ -6,7 +6,8 @@ fixing the anchor's keyframe 0 at the origin, a ``BetweenFactorPose2`` per odome
 loop closure, each with Gaussian noise from its covariance. With ``robust="gnc"`` the loop
 closures are robustified by Graduated Non-Convexity with the truncated-least-squares loss (Yang,
 Antonante, Tzoumas & Carlone, "Graduated Non-Convexity for Robust Spatial Perception", IEEE RA-L
-2020), GTSAM's ``GncLMOptimizer``, as in Swarm-SLAM; the prior and odometry are known inliers.
+2020), GTSAM's ``GncOptimizer`` over Gauss-Newton inner solves; the prior and odometry are known
+inliers.
 
 Variable key of ``(robot, keyframe)``: ``robot << 32 | keyframe`` (``vertex_key``).
 """
@@ -196,7 +197,7 @@ def optimise(
 
     The initial guess is dead reckoning composed with each robot's origin from a spanning tree of
     loop closures (``spanning_origins``). Cost: one sparse LM solve, ~0.15-0.2 s for 8 x 600
-    keyframes and 200 loop closures; GNC solves LM once per outer step (~20 steps, 3-5 s there).
+    keyframes and 200 loop closures; GNC solves Gauss-Newton once per outer step (~20-40 steps).
     """
     start = time.perf_counter()
     if initial_poses is None and anchor_robot not in graph:
@@ -254,17 +255,25 @@ def optimise(
         )
 
     initial_error = float(factors.error(values))
+    # One COLAMD ordering for the whole solve: GNC re-creates its inner optimiser per outer step.
+    ordering = factors.orderingCOLAMD()
     lm_params = gtsam.LevenbergMarquardtParams()
     lm_params.setMaxIterations(max_iterations)
-    # One COLAMD ordering for the whole solve: GNC re-creates an LM optimiser per outer iteration.
-    lm_params.setOrdering(factors.orderingCOLAMD())
+    lm_params.setOrdering(ordering)
     weights: dict[int, float] = {}
     iterations: int | None
     if robust == "gnc" and lc_factor_index:
-        gnc_params = gtsam.GncLMParams(lm_params)
+        # Inner solver: Gauss-Newton. Each GNC step starts from the previous step's solution of
+        # a slightly less convex problem, so undamped steps converge; on a 2400 s thesis map
+        # (4,500 poses, 950 loop closures, 217 outliers) it finds the same inliers and RMSE as
+        # LM inner solves in a third of the time (docs/results.md).
+        gn_params = gtsam.GaussNewtonParams()
+        gn_params.setMaxIterations(max_iterations)
+        gn_params.setOrdering(ordering)
+        gnc_params = gtsam.GncGaussNewtonParams(gn_params)
         gnc_params.setLossType(gtsam.GncLossType.TLS)
         gnc_params.setKnownInliers(known_inliers)
-        optimizer = gtsam.GncLMOptimizer(factors, values, gnc_params)
+        optimizer = gtsam.GncGaussNewtonOptimizer(factors, values, gnc_params)
         result = optimizer.optimize()
         factor_weights = np.asarray(optimizer.getWeights(), dtype=float)
         weights = {i: float(factor_weights[f]) for i, f in lc_factor_index.items()}
