@@ -154,14 +154,21 @@ class Ledger:
         self.rejected_blocks: dict[str, int] = {}
         self.rejected_txs: dict[str, int] = {}
         self._next_block_memo: tuple[tuple[bytes, int], int | None] | None = None
+        self._head_memo: Head | None = None
 
     # -- queries -------------------------------------------------------------------------------
 
     @property
     def head(self) -> Head:
-        """The canonical head."""
-        info = self._nodes[self._canonical[-1]]
-        return Head(info.hash, info.height, info.total_difficulty, info.block.header.timestamp_ms)
+        """The canonical head (one value object per tip, reused until the tip changes)."""
+        tip = self._canonical[-1]
+        cached = self._head_memo
+        if cached is not None and cached.hash == tip:
+            return cached
+        info = self._nodes[tip]
+        head = Head(info.hash, info.height, info.total_difficulty, info.block.header.timestamp_ms)
+        self._head_memo = head
+        return head
 
     @property
     def state(self) -> LedgerState:

@@ -795,9 +795,13 @@ class NodeRuntime:
         self.outbox.append(Publish(self.keys.robot(self.robot, topic), payload))
 
     def _drop(self, reason: str, detail: str = "") -> None:
-        """Count (and log once per reason) a dropped message; out-of-range is routine."""
-        self.counters[f"dropped:{reason}"] += 1
-        if self.counters[f"dropped:{reason}"] == 1 and reason not in ROUTINE_DROPS:
+        """Count (and log once per reason) a dropped message; routine drops are only counted
+        (a node sees every robot's gossip and drops what comes from out of range)."""
+        key = f"dropped:{reason}"
+        self.counters[key] += 1
+        if reason in ROUTINE_DROPS:
+            return
+        if self.counters[key] == 1:
             log.warning("robot %d dropped a message: %s %s", self.robot, reason, detail)
         else:
             log.debug("robot %d dropped a message: %s %s", self.robot, reason, detail)

@@ -14,6 +14,7 @@ Binary, canonical, versioned (``node.codec``); every decoder is strict and size-
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from itertools import pairwise
 from typing import Any
@@ -126,7 +127,17 @@ class PoseGraphChunk:
 
     @classmethod
     def decode(cls, data: bytes) -> PoseGraphChunk:
-        """Strict inverse of ``encode``."""
+        """Strict inverse of ``encode``.
+
+        Chunks are immutable, so decodings of identical bytes are memoised (bounded LRU): every
+        neighbour relays the same chunks. Errors are not memoised.
+        """
+        if isinstance(data, bytes):
+            return _decode_chunk_bytes(data)
+        return cls._decode(data)
+
+    @classmethod
+    def _decode(cls, data: bytes) -> PoseGraphChunk:
         _check_size(data, MAX_CHUNK_BYTES, "pose-graph chunk")
         r = Reader(data)
         r.header(MAGIC_POSEGRAPH, (WIRE_VERSION,))
@@ -143,6 +154,11 @@ class PoseGraphChunk:
         if first + count - 1 > 0xFFFFFFFF:
             raise DecodeError("keyframe ids overflow")
         return cls(chain_id, owner, first, tuple(entries), signature)
+
+
+@functools.lru_cache(maxsize=4096)
+def _decode_chunk_bytes(data: bytes) -> PoseGraphChunk:
+    return PoseGraphChunk._decode(data)
 
 
 @dataclass(frozen=True, slots=True)
