@@ -6,15 +6,19 @@ Routes (thin routers per resource in ``dashboard.routers``)::
     GET /healthz                                  liveness and ingestion counters
     GET /api/nodes                                every node: head, balance, reputation, ...
     GET /api/nodes/{id}                           one node
-    GET /api/nodes/{id}/blocks?from_height&limit  recent blocks, ascending (limit 1..200)
-    GET /api/nodes/{id}/blocks/{height_or_hash}   one recent block
+    GET /api/nodes/{id}/blocks?from_height&limit  the node's canonical chain (its last 200
+                                                  blocks), ascending (limit 1..200)
+    GET /api/nodes/{id}/blocks/{height_or_hash}   one of those blocks
     GET /api/nodes/{id}/transactions/{tx_id}      one transaction
     GET /api/nodes/{id}/loop-closures?status=     contract records of the latest full status
     GET /api/reputation?node=                     reputation and balances in a node's state
-    GET /api/map?node=                            a node's map vs ground truth, with APE
+    GET /api/map?node=&max_points=                a node's map vs ground truth, with APE,
+                                                  scenes and loop-closure edges
     GET /api/proximity                            the latest proximity graph
-    GET /api/consensus                            do heads and state roots agree
+    GET /api/consensus                            do heads and state roots agree, forks seen
     GET /api/run                                  run metadata (Byzantine robots)
+
+Every endpoint only reads; there is none that changes anything.
 
 Unknown nodes, blocks and transactions are 404 with a ``detail``; invalid parameters 422. With
 ``token`` set, ``/api/*`` requires ``Authorization: Bearer <token>`` (or ``?token=``).

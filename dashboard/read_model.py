@@ -7,15 +7,25 @@ of ``node.keys``); ``ReadModel.ingest_record(key, record)`` takes the JSON recor
 
     robot/<id>/status     latest status per node, and the latest *full* one (loop closures)
     robot/<id>/estimate   latest estimate per node
-    robot/<id>/block      the last ``MAX_BLOCKS`` blocks per publishing robot (by hash, height)
+    robot/<id>/block      the last ``MAX_BLOCKS`` blocks per publishing robot (by hash, height),
+                          and every distinct block per height (``ForkLog``: forks seen)
     robot/<id>/tx         the last ``MAX_GOSSIP_TXS`` gossiped transactions per robot
+    robot/<id>/head       the node's latest announced head and chain id (what to sync)
+    robot/<id>/sensor     scene observations: which keyframes saw which scene
     proximity             the latest ``ProximityGraph``
     groundtruth           current true positions (``RobotStates`` / ``GroundTruth``) and the
                           true pose of every keyframe (``GroundTruth`` with ``keyframe``)
     run                   the run metadata JSON
     clock                 the swarm's simulated time
 
-plus, per node, the simulated and wall time it was last heard of.
+plus, per node, the simulated and wall time it was last heard of, and the tail of its canonical
+chain fetched from its ``chain`` queryable (``merge_chain``, fed by ``dashboard.chain_sync``).
+
+A node's blocks (``blocks``, ``block``, ``transaction``) come from that canonical tail when it
+was fetched (source ``"chain"``); otherwise (a recording, or before the first reply) from gossip
+(source ``"gossip"``): the chain found by walking parent hashes back from the head of the node's
+latest status through every gossiped block, or, when that head was not gossiped, the blocks the
+node itself relayed, one per height (the one seen last).
 
 Nothing here raises on bad input: a message that cannot be used is dropped and counted by
 reason (``drops()``). One lock guards every mutation; the documents returned by the accessors
@@ -34,17 +44,25 @@ from collections import Counter, OrderedDict
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ValidationError
 
+from dashboard.canonical import MAX_CHAIN_BLOCKS, BrokenReply, CanonicalChain
 from dashboard.documents import BlockDoc, EstimateDoc, StatusDoc, TxDoc
+from dashboard.forks import Fork, ForkLog
 from node.block import Block
 from node.errors import DecodeError
 from node.keys import ROOT, Keys
-from node.messages import GroundTruth, ProximityGraph, RobotStates, decode_message
+from node.messages import (
+    GroundTruth,
+    ProximityGraph,
+    RobotStates,
+    SceneObservation,
+    decode_message,
+)
 from node.transaction import Transaction
-from node.wire import block_to_json, transaction_to_json
+from node.wire import MAX_LOCATOR, HeadAnnouncement, block_to_json, transaction_to_json
 
 log = logging.getLogger("bftslam.dashboard")
 
@@ -55,8 +73,12 @@ MAX_GOSSIP_TXS = 1000
 MAX_JSON_BYTES = 1 << 22
 MAX_GT_KEYFRAMES = 100_000
 """Ground-truth keyframe poses kept per robot."""
+MAX_SCENES = 1024
+MAX_SCENE_OBSERVATIONS = 32
+"""Keyframes kept per scene (the first ones that saw it)."""
 
 Pose = tuple[float, float, float]
+BlockSource = Literal["chain", "gossip"]
 _M = TypeVar("_M", bound=BaseModel)
 
 
@@ -79,6 +101,28 @@ class TxRecord:
     block_height: int | None
 
 
+@dataclass(frozen=True, slots=True)
+class BlockSlice:
+    """A node's blocks, ascending, and where they came from (see the module docstring)."""
+
+    source: BlockSource
+    blocks: list[BlockDoc]
+
+
+@dataclass(frozen=True, slots=True)
+class SyncTarget:
+    """What to ask a node's ``chain`` queryable: its chain id and latest announced head, and
+    what we hold of its canonical chain (``tip`` hex hash, ``None``: nothing yet)."""
+
+    robot: int
+    chain_id: bytes
+    head_height: int
+    head_hash: str
+    tip: str | None
+    head_known: bool
+    """True when the announced head is already in the kept canonical tail."""
+
+
 @dataclass
 class _NodeView:
     status: StatusDoc | None = None
@@ -88,6 +132,9 @@ class _NodeView:
     by_height: dict[int, str] = field(default_factory=dict)
     tx_in_block: dict[str, str] = field(default_factory=dict)
     gossip_txs: OrderedDict[str, TxDoc] = field(default_factory=OrderedDict)
+    chain: CanonicalChain | None = None
+    chain_id: bytes | None = None
+    latest_head: tuple[int, str] | None = None
     last_sim_t: float | None = None
     last_wall: float | None = None
 
@@ -103,6 +150,8 @@ class NodeSnapshot:
     block_count: int
     last_sim_t: float | None
     last_wall: float | None
+    chain_blocks: int = 0
+    """Canonical blocks fetched from the node's ``chain`` queryable and kept."""
 
 
 class _Drop(Exception):
@@ -165,6 +214,9 @@ class ReadModel:
         self._positions: dict[int, Position] = {}
         self._gt_keyframes: dict[int, dict[int, Pose]] = {}
         self._run: dict[str, Any] | None = None
+        self._forks = ForkLog()
+        self._scenes: dict[str, list[tuple[int, int]]] = {}
+        self._sync_counts: Counter[str] = Counter()
 
     # -- feeding --------------------------------------------------------------------------------
 
@@ -195,6 +247,16 @@ class ReadModel:
         """Count a message dropped before it reached the model (e.g. a full queue)."""
         with self._lock:
             self._drops[reason] += 1
+
+    def count_sync(self, name: str, n: int = 1) -> None:
+        """Count a chain-sync event (``dashboard.chain_sync``: requests, replies, blocks...)."""
+        with self._lock:
+            self._sync_counts[name] += n
+
+    def sync_counts(self) -> dict[str, int]:
+        """Chain-sync counters by name."""
+        with self._lock:
+            return dict(sorted(self._sync_counts.items()))
 
     def _feed(
         self, key: str, payload: bytes | None, record: dict[str, Any] | None, wall: float | None
@@ -317,6 +379,7 @@ class ReadModel:
                 raise _Drop("robot_mismatch")
             view = self._view(robot)
             view.status = status
+            view.latest_head = (status.head.height, status.head.hash)
             if status.full and status.loop_closures is not None:
                 view.full_status = status
             return status.t
@@ -334,6 +397,7 @@ class ReadModel:
                     raise _Drop("decode_error") from None
             block = _validate(BlockDoc, _without_type(record), "bad_block")
             self._add_block(self._view(robot), block)
+            self._forks.add(block.height, block.hash, block.signer)
             return None
         if topic == "tx":
             if record is None:
@@ -348,10 +412,52 @@ class ReadModel:
             while len(view.gossip_txs) > MAX_GOSSIP_TXS:
                 view.gossip_txs.popitem(last=False)
             return None
-        if topic in ("head", "posegraph", "sensor"):
+        if topic == "head":
+            self._head(self._view(robot), robot, payload, record)
+            return None
+        if topic == "sensor":
+            self._view(robot)
+            msg = self._message(payload, record)
+            if isinstance(msg, SceneObservation):
+                self._add_scene_observation(msg)
+            return None
+        if topic == "posegraph":
             self._view(robot)  # the robot is alive; contents are not shown
             return None
         return None  # chain / state are queryables: nothing is published there
+
+    @staticmethod
+    def _head(
+        view: _NodeView, robot: int, payload: bytes | None, record: dict[str, Any] | None
+    ) -> None:
+        """A head announcement: live bytes carry the chain id, a recorded JSON view does not."""
+        if record is None:
+            try:
+                ann = HeadAnnouncement.decode(bytes(payload or b""))
+            except DecodeError:
+                raise _Drop("decode_error") from None
+            if ann.robot != robot:
+                raise _Drop("robot_mismatch")
+            view.chain_id = ann.chain_id
+            view.latest_head = (ann.height, ann.head_hash.hex())
+            return
+        height, head_hash = record.get("height"), record.get("hash")
+        if record.get("robot") != robot:
+            raise _Drop("robot_mismatch")
+        if not isinstance(height, int) or isinstance(height, bool) or height < 0:
+            raise _Drop("bad_head")
+        if not isinstance(head_hash, str) or len(head_hash) != 64:
+            raise _Drop("bad_head")
+        view.latest_head = (height, head_hash.lower())
+
+    def _add_scene_observation(self, obs: SceneObservation) -> None:
+        seen = self._scenes.get(obs.scene)
+        if seen is None:
+            if len(self._scenes) >= MAX_SCENES:
+                return
+            seen = self._scenes[obs.scene] = []
+        if len(seen) < MAX_SCENE_OBSERVATIONS and (obs.robot, obs.keyframe) not in seen:
+            seen.append((obs.robot, obs.keyframe))
 
     @staticmethod
     def _doc(payload: bytes | None, record: dict[str, Any] | None) -> dict[str, Any]:
@@ -422,6 +528,7 @@ class ReadModel:
                 len(view.blocks),
                 view.last_sim_t,
                 view.last_wall,
+                len(view.chain) if view.chain is not None else 0,
             )
 
     def nodes(self) -> list[NodeSnapshot]:
@@ -429,47 +536,133 @@ class ReadModel:
         with self._lock:
             return [s for r in sorted(self._nodes) if (s := self.node(r)) is not None]
 
-    def blocks(self, robot: int, from_height: int = 0, limit: int = 50) -> list[BlockDoc]:
-        """Recent blocks published by ``robot`` with height >= ``from_height``, ascending
-        (one block per height: the one seen last)."""
+    def blocks(self, robot: int, from_height: int = 0, limit: int = 50) -> BlockSlice:
+        """``robot``'s blocks with height >= ``from_height``, ascending, at most ``limit``: its
+        fetched canonical tail, else its chain as gossip shows it (module docstring)."""
         with self._lock:
             view = self._nodes.get(robot)
             if view is None:
-                return []
-            heights = sorted(h for h in view.by_height if h >= from_height)[: max(limit, 0)]
-            return [view.blocks[view.by_height[h]] for h in heights]
+                return BlockSlice("gossip", [])
+            if view.chain is not None and len(view.chain):
+                return BlockSlice("chain", view.chain.blocks(from_height, limit))
+            chain = [b for b in self._gossip_chain(view) if b.height >= from_height]
+            return BlockSlice("gossip", chain[: max(limit, 0)])
 
     def block(
         self, robot: int, height: int | None = None, hash_: str | None = None
     ) -> BlockDoc | None:
-        """A recent block of ``robot`` by height or hash (hex), ``None`` when not kept."""
+        """One of ``robot``'s blocks (as ``blocks`` serves them) by height or hash (hex), ``None``
+        when not kept."""
         with self._lock:
             view = self._nodes.get(robot)
             if view is None:
                 return None
-            if hash_ is not None:
-                return view.blocks.get(hash_.lower())
-            if height is not None and height in view.by_height:
-                return view.blocks[view.by_height[height]]
+            if view.chain is not None and len(view.chain):
+                if hash_ is not None:
+                    return view.chain.by_hash(hash_)
+                return view.chain.by_height(height) if height is not None else None
+            for b in self._gossip_chain(view):
+                if b.hash == hash_.lower() if hash_ is not None else b.height == height:
+                    return b
             return None
 
     def transaction(self, robot: int, tx_id: str) -> TxRecord | None:
-        """A transaction in ``robot``'s recent blocks, else in its gossip; ``None`` if unknown."""
+        """A transaction in ``robot``'s blocks (as ``blocks`` serves them), else in its gossip;
+        ``None`` if unknown."""
         tx_id = tx_id.lower()
         with self._lock:
             view = self._nodes.get(robot)
             if view is None:
                 return None
-            block_hash = view.tx_in_block.get(tx_id)
-            if block_hash is not None:
-                block = view.blocks[block_hash]
+            if view.chain is not None and len(view.chain):
+                holder = view.chain.block_of_tx(tx_id)
+                candidates = [holder] if holder is not None else []
+            else:
+                candidates = self._gossip_chain(view)
+            for block in candidates:
                 for tx in block.transactions:
                     if tx.tx_id == tx_id:
-                        return TxRecord(tx, block_hash, block.height)
+                        return TxRecord(tx, block.hash, block.height)
             gossip = view.gossip_txs.get(tx_id)
             if gossip is not None:
                 return TxRecord(gossip, None, None)
             return None
+
+    def _gossiped(self, block_hash: str) -> BlockDoc | None:
+        for view in self._nodes.values():
+            block = view.blocks.get(block_hash)
+            if block is not None:
+                return block
+        return None
+
+    def _gossip_chain(self, view: _NodeView) -> list[BlockDoc]:
+        """The node's chain per gossip, ascending (at most ``MAX_CHAIN_BLOCKS``)."""
+        head = view.status.head.hash if view.status is not None else None
+        block = self._gossiped(head) if head is not None else None
+        if block is None:
+            heights = sorted(view.by_height)[-MAX_CHAIN_BLOCKS:]
+            return [view.blocks[view.by_height[h]] for h in heights]
+        chain = [block]
+        while len(chain) < MAX_CHAIN_BLOCKS and block.height > 0:
+            parent = self._gossiped(block.parent_hash)
+            if parent is None or parent.height != block.height - 1:
+                break
+            chain.append(parent)
+            block = parent
+        chain.reverse()
+        return chain
+
+    # -- canonical chains (fed by dashboard.chain_sync) -------------------------------------------
+
+    def sync_targets(self) -> list[SyncTarget]:
+        """Every node that announced its chain id, with its latest head (by id)."""
+        with self._lock:
+            out = []
+            for robot in sorted(self._nodes):
+                view = self._nodes[robot]
+                if view.chain_id is None or view.latest_head is None:
+                    continue
+                height, head_hash = view.latest_head
+                tip = view.chain.tip if view.chain is not None else None
+                known = view.chain is not None and head_hash in view.chain
+                out.append(
+                    SyncTarget(
+                        robot,
+                        view.chain_id,
+                        height,
+                        head_hash,
+                        tip.hash if tip is not None else None,
+                        known,
+                    )
+                )
+            return out
+
+    def chain_locator(self, robot: int, max_hashes: int = MAX_LOCATOR) -> tuple[bytes, ...]:
+        """The block locator to ask ``robot``'s ``chain`` queryable with: what we keep of its
+        canonical chain (newest first), then the oldest block of its gossip chain so that a
+        first fetch starts ``MAX_CHAIN_BLOCKS`` below its head rather than at genesis."""
+        with self._lock:
+            view = self._nodes.get(robot)
+            if view is None:
+                return ()
+            hashes = view.chain.locator(max_hashes - 1) if view.chain is not None else []
+            gossip = self._gossip_chain(view)
+            if gossip and gossip[0].hash not in hashes:
+                hashes.append(gossip[0].hash)
+            return tuple(bytes.fromhex(h) for h in hashes[:max_hashes])
+
+    def merge_chain(self, robot: int, blocks: list[BlockDoc]) -> int:
+        """Fold one ``SyncReply`` of ``robot``'s ``chain`` queryable into its canonical tail;
+        return how many blocks were new (a broken reply is a counted drop, 0)."""
+        with self._lock:
+            view = self._view(robot)
+            if view.chain is None:
+                view.chain = CanonicalChain()
+            try:
+                return view.chain.merge(blocks)
+            except BrokenReply:
+                self._drops["chain:broken_reply"] += 1
+                return 0
 
     def proximity(self) -> ProximityGraph | None:
         """The latest proximity graph."""
@@ -492,9 +685,22 @@ class ReadModel:
             return self._run
 
     def byzantine(self) -> frozenset[int]:
-        """Byzantine robots per the run metadata (empty without it)."""
+        """Byzantine robots per the run metadata; without it (or without a list there), the
+        nodes whose own status names an attack."""
         with self._lock:
             ids = (self._run or {}).get("byzantine")
-            if not isinstance(ids, list):
-                return frozenset()
-            return frozenset(i for i in ids if isinstance(i, int) and not isinstance(i, bool))
+            if isinstance(ids, list):
+                return frozenset(i for i in ids if isinstance(i, int) and not isinstance(i, bool))
+            return frozenset(
+                r for r, v in self._nodes.items() if v.status is not None and v.status.attack
+            )
+
+    def forks(self, limit: int = 20) -> tuple[int, list[Fork]]:
+        """How many heights had more than one block on gossip, and the ``limit`` highest."""
+        with self._lock:
+            return self._forks.count, self._forks.forks(limit)
+
+    def scenes(self) -> dict[str, list[tuple[int, int]]]:
+        """Per scene, the ``(robot, keyframe)`` pairs seen to observe it (copies)."""
+        with self._lock:
+            return {name: list(seen) for name, seen in sorted(self._scenes.items())}

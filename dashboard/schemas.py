@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 
@@ -22,6 +22,8 @@ class Health(_Out):
     nodes: int
     sim_t: float | None
     dropped: dict[str, int]
+    chain_sync: dict[str, int]
+    """Requests to the nodes' ``chain`` queryables, replies, new blocks, bad replies, expired."""
 
 
 class NodeSummary(_Out):
@@ -39,14 +41,20 @@ class NodeSummary(_Out):
     neighbours: list[int]
     mempool: int | None
     blocks_kept: int
+    """Blocks this node relayed on gossip that the dashboard keeps."""
+    chain_blocks: int
+    """Canonical blocks fetched from this node's ``chain`` queryable (0: none, e.g. a recording)."""
     last_seen_t: float | None
     last_seen_wall: float | None
 
 
 class BlockPage(_Out):
-    """Recent blocks of a node, ascending by height."""
+    """Recent blocks of a node's canonical chain, ascending by height."""
 
     node: int
+    source: Literal["chain", "gossip"]
+    """``chain``: fetched from the node's ``chain`` queryable; ``gossip``: its chain as the
+    gossiped blocks show it (a recording, or before the first fetch)."""
     from_height: int
     limit: int
     blocks: list[BlockDoc]
@@ -90,11 +98,13 @@ class Reputation(_Out):
 
 
 class Trajectory(_Out):
-    """``poses``: ``[keyframe, x, y, theta]`` rows, ascending keyframe."""
+    """``poses``: ``[keyframe, x, y, theta]`` rows, ascending keyframe, evenly thinned to the
+    map's ``max_points`` (first and last kept); ``total_poses`` before thinning."""
 
     robot: int
     poses: list[list[float]]
     """``[keyframe, x, y, theta]`` rows (lists, not tuples: OpenAPI 3.1 has no tuple items)."""
+    total_poses: int
 
 
 class RobotPosition(_Out):
@@ -118,9 +128,46 @@ class ApeSummary(_Out):
     unmatched_robots: list[int]
 
 
+EndSource = Literal["estimate", "ground_truth"]
+"""Where a loop-closure end point on the map comes from."""
+
+
+class MapLoopClosure(_Out):
+    """A contract loop closure of ``node``'s latest full status drawn between the optimised
+    positions of its two keyframes (``[x, y]`` in the map's frame); an end whose keyframe the
+    estimate lacks stands at its true pose (``*_end`` ``"ground_truth"``, aligned maps only).
+    Its scene, keyframes and transform: ``/api/nodes/{node}/loop-closures`` (same ``index``)."""
+
+    index: int
+    status: LoopClosureStatus
+    security_level: int
+    sender: int
+    receiver: int
+    used: bool
+    """In ``node``'s latest optimisation (its mode decides which closures it uses)."""
+    sender_xy: list[float]
+    receiver_xy: list[float]
+    sender_end: EndSource
+    receiver_end: EndSource
+
+
+class MapScene(_Out):
+    """A scene (place) at the mean position of the keyframes seen to observe it."""
+
+    name: str
+    x: float
+    y: float
+    observations: int
+
+
 class MapView(_Out):
     """``node``'s latest estimate (in the ground-truth frame when ``aligned``), the ground
-    truth of every keyframe known, current true positions and the APE."""
+    truth of every keyframe known, current true positions, scenes, loop closures and the APE.
+
+    Trajectories are thinned to ``max_points`` poses each; the APE uses every pose.
+    ``loop_closure_edges`` holds the newest ``MAX_MAP_LOOP_CLOSURES`` whose two keyframes are in
+    the estimate, of ``loop_closures_total`` in the node's latest full status.
+    """
 
     node: int
     t: float | None
@@ -128,10 +175,16 @@ class MapView(_Out):
     included: list[int]
     excluded: list[int]
     aligned: bool
+    max_points: int
     estimate: list[Trajectory]
     ground_truth: list[Trajectory]
     positions: list[RobotPosition]
+    scenes: list[MapScene]
     loop_closures: list[list[float]]
+    """The estimate's used loop closures: ``[sender, sender_kf, receiver, receiver_kf, dx, dy,
+    dtheta]``."""
+    loop_closure_edges: list[MapLoopClosure]
+    loop_closures_total: int
     ape: ApeSummary | None
     byzantine: list[int]
 
@@ -153,10 +206,28 @@ class NodeHead(_Out):
     hash: str
     total_difficulty: int
     state_root: str
+    reorgs: int
+    reorg_depth_max: int
+    equivocations: int
+
+
+class ForkBlock(_Out):
+    """One of the competing blocks at a fork height."""
+
+    hash: str
+    signer: int
+
+
+class Fork(_Out):
+    """A height at which gossip carried more than one block."""
+
+    height: int
+    blocks: list[ForkBlock]
 
 
 class Consensus(_Out):
-    """Whether the nodes with a status agree on their head and state root."""
+    """Whether the nodes with a status agree on their head and state root, and the forks seen
+    on gossip (``forks``: the highest ``MAX_FORKS_SHOWN`` of ``forks_seen``)."""
 
     nodes: int
     heads_agree: bool
@@ -164,6 +235,8 @@ class Consensus(_Out):
     min_height: int | None
     max_height: int | None
     heads: list[NodeHead]
+    forks_seen: int
+    forks: list[Fork]
 
 
 class RunInfo(_Out):

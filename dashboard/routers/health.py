@@ -20,4 +20,5 @@ def healthz(model: ReadModelDep) -> Health:
         nodes=len(model.node_ids()),
         sim_t=model.sim_t,
         dropped=model.drops(),
+        chain_sync=model.sync_counts(),
     )

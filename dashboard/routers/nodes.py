@@ -1,4 +1,6 @@
-"""``/api/nodes``: the nodes, their recent blocks, transactions and loop closures."""
+"""``/api/nodes``: the nodes, their canonical chains' recent blocks, transactions and loop
+closures (blocks: ``ReadModel.blocks``, from the node's ``chain`` queryable when fetched, else
+from gossip)."""
 
 from __future__ import annotations
 
@@ -8,9 +10,10 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, status
 
+from dashboard.canonical import MAX_CHAIN_BLOCKS
 from dashboard.deps import NodeDep, ReadModelDep
 from dashboard.documents import BlockDoc, LoopClosureStatus
-from dashboard.read_model import MAX_BLOCKS, NodeSnapshot
+from dashboard.read_model import NodeSnapshot
 from dashboard.schemas import BlockPage, LoopClosures, NodeSummary, TxLookup
 
 router = APIRouter(prefix="/api/nodes", tags=["nodes"])
@@ -19,9 +22,8 @@ HASH = re.compile(r"^[0-9a-fA-F]{64}$")
 MAX_HEIGHT_DIGITS = 12
 
 
-def summary(s: NodeSnapshot, byzantine: frozenset[int] | None) -> NodeSummary:
-    """The nodes-list entry of ``s``; ``byzantine`` from the run metadata (``None``: unknown,
-    then a node is Byzantine when its own status names an attack)."""
+def summary(s: NodeSnapshot, byzantine: frozenset[int]) -> NodeSummary:
+    """The nodes-list entry of ``s``; ``byzantine``: ``ReadModel.byzantine()``."""
     st = s.status
     attack = st.attack if st is not None else None
     return NodeSummary(
@@ -32,11 +34,12 @@ def summary(s: NodeSnapshot, byzantine: frozenset[int] | None) -> NodeSummary:
         reputation=st.reputation.get(s.robot) if st is not None else None,
         mode=st.mode if st is not None else None,
         attack=attack,
-        byzantine=s.robot in byzantine if byzantine is not None else attack is not None,
+        byzantine=s.robot in byzantine,
         final=st.final if st is not None else False,
         neighbours=list(st.neighbours) if st is not None else [],
         mempool=st.mempool if st is not None else None,
         blocks_kept=s.block_count,
+        chain_blocks=s.chain_blocks,
         last_seen_t=s.last_sim_t,
         last_seen_wall=s.last_wall,
     )
@@ -45,14 +48,14 @@ def summary(s: NodeSnapshot, byzantine: frozenset[int] | None) -> NodeSummary:
 @router.get("", response_model=list[NodeSummary])
 def list_nodes(model: ReadModelDep) -> list[NodeSummary]:
     """Every node heard of, by id."""
-    byz = model.byzantine() if model.run() is not None else None
+    byz = model.byzantine()
     return [summary(s, byz) for s in model.nodes()]
 
 
 @router.get("/{node_id}", response_model=NodeSummary)
 def get_node(node: NodeDep, model: ReadModelDep) -> NodeSummary:
     """One node."""
-    return summary(node, model.byzantine() if model.run() is not None else None)
+    return summary(node, model.byzantine())
 
 
 @router.get("/{node_id}/blocks", response_model=BlockPage)
@@ -60,14 +63,15 @@ def list_blocks(
     node: NodeDep,
     model: ReadModelDep,
     from_height: Annotated[int, Query(ge=0, description="lowest height")] = 0,
-    limit: Annotated[int, Query(ge=1, le=MAX_BLOCKS, description="page size")] = 50,
+    limit: Annotated[int, Query(ge=1, le=MAX_CHAIN_BLOCKS, description="page size")] = 50,
 ) -> BlockPage:
-    """Recent blocks published by the node (the last 200 kept), ascending by height."""
-    blocks = model.blocks(node.robot, from_height, limit + 1)
-    more = len(blocks) > limit
-    page = blocks[:limit]
+    """Recent blocks of the node's canonical chain (the last 200 kept), ascending by height."""
+    found = model.blocks(node.robot, from_height, limit + 1)
+    more = len(found.blocks) > limit
+    page = found.blocks[:limit]
     return BlockPage(
         node=node.robot,
+        source=found.source,
         from_height=from_height,
         limit=limit,
         blocks=page,
@@ -81,7 +85,8 @@ def get_block(
     model: ReadModelDep,
     height_or_hash: Annotated[str, Path(max_length=64, description="height or hex hash")],
 ) -> BlockDoc:
-    """One recent block by height (decimal) or hash (64 hex digits)."""
+    """One recent block of the node's canonical chain by height (decimal) or hash (64 hex
+    digits)."""
     if height_or_hash.isdecimal() and len(height_or_hash) <= MAX_HEIGHT_DIGITS:
         block = model.block(node.robot, height=int(height_or_hash))
     elif HASH.match(height_or_hash):
@@ -105,7 +110,7 @@ def get_transaction(
     model: ReadModelDep,
     tx_id: Annotated[str, Path(pattern=r"^[0-9a-fA-F]{64}$", description="hex tx id")],
 ) -> TxLookup:
-    """A transaction in the node's recent blocks, else in its gossip."""
+    """A transaction in the node's recent canonical blocks, else in its gossip."""
     found = model.transaction(node.robot, tx_id)
     if found is None:
         raise HTTPException(

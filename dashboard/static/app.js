@@ -1,7 +1,14 @@
-// bftslam dashboard: polls the REST API every second and draws the swarm. No dependencies.
+// bftslam dashboard: polls the REST API (a poll starts every POLL_MS, or at once when the last
+// one took longer) and draws the swarm. No dependencies, no build step.
 "use strict";
 
-const POLL_MS = 1000;
+const POLL_MS = 800;
+const BLOCKS_SHOWN = 10;
+const LC_STYLE = {  // loop-closure edges on the map: colour, dash, width
+  validated: { colour: "#3fb950", dash: [], width: 2 },
+  pending: { colour: "#d29922", dash: [3, 3], width: 2 },
+  refused: { colour: "#f85149", dash: [8, 4], width: 2 },
+};
 const TOKEN = new URLSearchParams(location.search).get("token");
 const COLOURS = ["#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2", "#edc948",
                  "#b07aa1", "#ff9da7", "#9c755f", "#bab0ac"];
@@ -48,6 +55,9 @@ function renderHeads(nodes, consensus) {
     ? (ok ? "heads agree" : (consensus.heads_agree ? "state roots differ" : "heads differ"))
     : "no status yet";
   agree.className = "badge " + (ok ? "ok" : consensus && consensus.nodes ? "bad" : "");
+  const forks = document.getElementById("forks");
+  forks.textContent = consensus ? `forks seen: ${consensus.forks_seen}` +
+    (consensus.forks.length ? ` (latest at height ${consensus.forks[0].height})` : "") : "";
   const rows = nodes.map((n) => el("tr", {},
     el("td", { class: n.byzantine ? "byz" : "" },
        el("span", { class: "swatch", style: `background:${colour(n.id)}` }), robotLabel(n.id)),
@@ -57,6 +67,20 @@ function renderHeads(nodes, consensus) {
     el("td", {}, n.mode || "–"),
     el("td", {}, n.last_seen_t === null ? "–" : `t=${fmt(n.last_seen_t)} s`)));
   document.querySelector("#heads tbody").replaceChildren(...rows);
+}
+
+function renderBlocks(page) {
+  const body = document.querySelector("#blocks tbody");
+  document.getElementById("blocks-source").textContent = page
+    ? `(node ${page.node}'s canonical chain, ${page.source === "chain"
+        ? "from its chain queryable" : "as gossip shows it"})` : "";
+  if (!page) { body.replaceChildren(); return; }
+  body.replaceChildren(...page.blocks.slice().reverse().map((b) => el("tr", {},
+    el("td", {}, b.height),
+    el("td", { class: "mono" }, short(b.hash)),
+    el("td", { class: state.byzantine.has(b.signer) ? "byz" : "" }, robotLabel(b.signer)),
+    el("td", {}, b.transactions.length),
+    el("td", {}, fmt(b.timestamp_ms / 1000)))));
 }
 
 function renderBars(rep) {
@@ -71,9 +95,11 @@ function renderBars(rep) {
   box.replaceChildren(
     el("div", { class: "bar-row muted small" }, el("span", {}, "robot"),
        el("span", {}, "reputation"), el("span", {}, "balance")),
-    ...rep.entries.map((e) => el("div", { class: "bar-row" },
+    ...rep.entries.map((e) => el("div", { class: "bar-row" + (e.byzantine ? " byz-row" : ""),
+                                          "data-byzantine": String(e.byzantine) },
       el("span", { class: e.byzantine ? "byz" : "" }, robotLabel(e.robot)),
       bar(e.reputation, maxRep, colour(e.robot)), bar(e.balance, maxBal, colour(e.robot)))));
+  box.dataset.byzantine = String(rep.entries.filter((e) => e.byzantine).length);
 }
 
 function renderLoopClosures(lcs) {
@@ -99,7 +125,8 @@ function drawMap(map, proximity) {
   if (!map) return;
   const pts = [];
   for (const t of [...map.estimate, ...map.ground_truth]) for (const p of t.poses) pts.push(p);
-  for (const p of map.positions) pts.push([0, p.x, p.y]);
+  for (const p of [...map.positions, ...map.scenes]) pts.push([0, p.x, p.y]);
+  for (const lc of map.loop_closure_edges) pts.push([0, ...lc.sender_xy], [0, ...lc.receiver_xy]);
   if (!pts.length) return;
   let [x0, x1, y0, y1] = [Infinity, -Infinity, Infinity, -Infinity];
   for (const p of pts) { x0 = Math.min(x0, p[1]); x1 = Math.max(x1, p[1]);
@@ -117,6 +144,33 @@ function drawMap(map, proximity) {
   };
   for (const t of map.ground_truth) line(t.poses, colour(t.robot) + "99", [6, 5], 1);
   for (const t of map.estimate) line(t.poses, colour(t.robot), [], 2);
+
+  const drawn = { validated: 0, pending: 0, refused: 0 };
+  for (const status of ["pending", "refused", "validated"]) {  // validated on top
+    const st = LC_STYLE[status];
+    ctx.beginPath(); ctx.setLineDash(st.dash); ctx.strokeStyle = st.colour;
+    ctx.lineWidth = st.width;
+    const ends = map.loop_closure_edges.filter((lc) => lc.status === status);
+    for (const lc of ends) {
+      ctx.moveTo(X(lc.sender_xy[0]), Y(lc.sender_xy[1]));
+      ctx.lineTo(X(lc.receiver_xy[0]), Y(lc.receiver_xy[1]));
+    }
+    ctx.stroke(); ctx.setLineDash([]);
+    ctx.fillStyle = st.colour;  // the two keyframes it joins
+    for (const lc of ends) {
+      for (const [x, y] of [lc.sender_xy, lc.receiver_xy]) {
+        ctx.beginPath(); ctx.arc(X(x), Y(y), 2.5, 0, 2 * Math.PI); ctx.fill();
+      }
+    }
+    drawn[status] = ends.length;
+  }
+
+  ctx.font = "11px system-ui, sans-serif";
+  for (const sc of map.scenes) {
+    const cx = X(sc.x), cy = Y(sc.y);
+    ctx.strokeStyle = "#c9d1d9"; ctx.lineWidth = 1; ctx.strokeRect(cx - 5, cy - 5, 10, 10);
+    ctx.fillStyle = "#8b95a1"; ctx.fillText(sc.name, cx + 7, cy + 12);
+  }
 
   const pos = new Map(map.positions.map((p) => [p.robot, p]));
   if (proximity) {
@@ -143,44 +197,62 @@ function drawMap(map, proximity) {
   }
   // For people reading the DOM (and the browser test): what the last draw showed.
   canvas.dataset.robots = String(map.positions.length);
+  canvas.dataset.scenes = String(map.scenes.length);
+  canvas.dataset.loopClosures = String(drawn.validated + drawn.pending + drawn.refused);
+  canvas.dataset.lcValidated = String(drawn.validated);
+  canvas.dataset.lcPending = String(drawn.pending);
+  canvas.dataset.lcRefused = String(drawn.refused);
+  canvas.dataset.byzantine = String(map.positions.filter((p) => state.byzantine.has(p.robot))
+    .length);
   canvas.dataset.draws = String((Number(canvas.dataset.draws) || 0) + 1);
+  canvas.dataset.drawnAt = String(Date.now());
   const ape = document.getElementById("ape");
+  const inMap = `robots in map: ${map.included.map(robotLabel).join(", ") || "–"}`;
   ape.textContent = map.ape
-    ? `APE rmse ${fmt(map.ape.rmse, 2)} m over ${map.ape.matched} keyframes · robots in map: ` +
-      `${map.included.join(", ") || "–"}`
-    : `no APE yet (${map.aligned ? "" : "not aligned; "}robots in map: ` +
-      `${map.included.join(", ") || "–"})`;
+    ? `APE rmse ${fmt(map.ape.rmse, 2)} m · mean ${fmt(map.ape.mean, 2)} m · ` +
+      `max ${fmt(map.ape.max, 2)} m over ${map.ape.matched} keyframes · ${inMap}`
+    : `no APE yet (${map.aligned ? "" : "not aligned; "}${inMap})`;
+  document.getElementById("headline").textContent = map.ape
+    ? `APE ${fmt(map.ape.rmse, 2)} m (node ${map.node}, ${map.mode})` : "";
+  document.getElementById("lc-drawn").textContent =
+    `loop closures drawn: ${drawn.validated} validated, ${drawn.pending} pending, ` +
+    `${drawn.refused} refused (of ${map.loop_closures_total})`;
   document.getElementById("legend").replaceChildren(...map.estimate.map((t) => el("span", {},
     el("span", { class: "swatch", style: `background:${colour(t.robot)}` }), robotLabel(t.robot))));
 }
 
 async function poll() {
   const conn = document.getElementById("conn");
+  const started = Date.now();
   try {
-    const [health, run, nodes, consensus, proximity] = await Promise.all([
-      api("/healthz"), api("/api/run"), api("/api/nodes"), api("/api/consensus"),
-      api("/api/proximity")]);
-    state.byzantine = new Set(run ? run.byzantine : nodes.filter((n) => n.byzantine).map((n) => n.id));
+    const [health, nodes, consensus, proximity] = await Promise.all([
+      api("/healthz"), api("/api/nodes"), api("/api/consensus"), api("/api/proximity")]);
+    // the run metadata's Byzantine robots, else the nodes whose status names an attack
+    state.byzantine = new Set(nodes.filter((n) => n.byzantine).map((n) => n.id));
     document.getElementById("swarm").textContent = health.swarm ? `swarm ${health.swarm}` : "";
     document.getElementById("simtime").textContent =
       health.sim_t === null ? "" : `t = ${fmt(health.sim_t)} s`;
     renderPicker(nodes);
     renderHeads(nodes, consensus);
-    let map = null, rep = null, lcs = null;
+    let map = null, rep = null, lcs = null, blocks = null;
     if (state.node !== null) {
       const q = state.lcStatus ? `?status=${state.lcStatus}` : "";
-      [map, rep, lcs] = await Promise.all([
+      const me = nodes.find((n) => n.id === state.node);
+      const from = Math.max(0, ((me && me.head && me.head.height) || 0) - BLOCKS_SHOWN + 1);
+      [map, rep, lcs, blocks] = await Promise.all([
         api(`/api/map?node=${state.node}`), api(`/api/reputation?node=${state.node}`),
-        api(`/api/nodes/${state.node}/loop-closures${q}`)]);
+        api(`/api/nodes/${state.node}/loop-closures${q}`),
+        api(`/api/nodes/${state.node}/blocks?from_height=${from}&limit=${BLOCKS_SHOWN}`)]);
     }
     drawMap(map, proximity);
     renderBars(rep);
     renderLoopClosures(lcs);
+    renderBlocks(blocks);
     conn.textContent = `live · ${health.messages} msgs`; conn.className = "badge ok";
   } catch (err) {
     conn.textContent = `error: ${err.message}`; conn.className = "badge bad";
   } finally {
-    setTimeout(poll, POLL_MS);
+    setTimeout(poll, Math.max(0, POLL_MS - (Date.now() - started)));
   }
 }
 

@@ -1,29 +1,25 @@
 """The dashboard API over a read model fed by a real in-process run (8 robots, 2 Byzantine)."""
 
+import itertools
 import json
 
 import pytest
 from fastapi.testclient import TestClient
 
-from bftslam.inprocess import SwarmSpec, run_in_process
 from bftslam.recorder import RunWriter, decode_payload
 from dashboard.app import create_app
-from dashboard.read_model import MAX_BLOCKS, ReadModel
+from dashboard.canonical import MAX_CHAIN_BLOCKS
+from dashboard.map_view import DEFAULT_MAX_POINTS, MAX_MAX_POINTS
+from dashboard.read_model import ReadModel
 from node.keys import Keys
-from simulator.scenario import default_scenario
 
-# Everyone in radio range: loop closures are proposed within minutes and validated by 600 s.
-DENSE = default_scenario().with_overrides(comm_range=100.0)
-BYZANTINE = (6, 7)
 HEX64 = "ab" * 32
+BYZANTINE = (6, 7)  # of the shared run (conftest.dense_run)
 
 
 @pytest.fixture(scope="module")
-def run():
-    messages = []
-    spec = SwarmSpec(DENSE, byzantine=BYZANTINE, attack="constant:9", seed=3, duration_s=600.0)
-    result = run_in_process(spec, tap=lambda key, payload, t: messages.append((key, payload, t)))
-    return result, messages
+def run(dense_run):
+    return dense_run
 
 
 @pytest.fixture(scope="module")
@@ -79,13 +75,26 @@ def test_blocks_pagination_and_limits(client):
     assert second["blocks"][0]["height"] > heights[-1]
     default = client.get("/api/nodes/0/blocks").json()
     assert default["limit"] == 50 and len(default["blocks"]) <= 50
-    everything = client.get("/api/nodes/0/blocks", params={"limit": MAX_BLOCKS}).json()
+    everything = client.get("/api/nodes/0/blocks", params={"limit": MAX_CHAIN_BLOCKS}).json()
     tail = client.get(
         "/api/nodes/0/blocks", params={"from_height": everything["blocks"][-1]["height"]}
     ).json()
     assert len(tail["blocks"]) == 1 and tail["next_from_height"] is None
     for bad in ({"limit": 0}, {"limit": 1000}, {"limit": "x"}, {"from_height": -1}):
         assert client.get("/api/nodes/0/blocks", params=bad).status_code == 422
+
+
+def test_blocks_are_each_nodes_canonical_chain_as_gossip_shows_it(client, run):
+    result, _ = run
+    for robot, runtime in result.nodes.items():
+        page = client.get(f"/api/nodes/{robot}/blocks", params={"limit": MAX_CHAIN_BLOCKS}).json()
+        assert page["source"] == "gossip"  # no chain queryable behind an in-process tap
+        canonical = [h.hex() for h in runtime.ledger.canonical_hashes()]
+        served = [b["hash"] for b in page["blocks"]]
+        assert served, robot
+        assert served == canonical[-len(served) :], robot
+        assert len(served) == min(MAX_CHAIN_BLOCKS, len(canonical) - 1), robot
+        assert all(b["parent_hash"] == a["hash"] for a, b in itertools.pairwise(page["blocks"]))
 
 
 def test_block_by_height_and_hash_and_transactions(client):
@@ -125,6 +134,7 @@ def test_unknown_things_are_404_and_bad_ids_422(client):
         "/api/nodes/0/loop-closures?status=maybe",
         "/api/reputation?node=-2",
         "/api/map?node=abc",
+        "/api/map?max_points=1",
     ]
     for url in cases_422:
         assert client.get(url).status_code == 422, url
@@ -157,6 +167,13 @@ def test_consensus_agrees_at_the_end_of_the_run(client, run):
     assert body["heads_agree"] is True
     assert body["state_roots_agree"] is True
     assert body["min_height"] == body["max_height"] == result.nodes[0].ledger.head.height
+    for head in body["heads"]:
+        runtime = result.nodes[head["node"]]
+        assert head["reorgs"] == runtime.counters["reorgs"]
+        assert head["equivocations"] == len(runtime.ledger.equivocations)
+    assert body["forks_seen"] == len(body["forks"]) or len(body["forks"]) == 20
+    for fork in body["forks"]:
+        assert len({b["hash"] for b in fork["blocks"]}) >= 2
 
 
 def test_reputation_defaults_to_a_node_and_marks_byzantine(client, run):
@@ -183,6 +200,85 @@ def test_map_aligns_the_estimate_and_reports_ape(client, run):
     assert 0.0 <= ape["rmse"] < 5.0
     assert ape["matched"] >= 2
     assert client.get("/api/map").status_code == 200
+
+
+def test_map_thins_long_trajectories_to_max_points(client):
+    full = client.get("/api/map", params={"node": 0, "max_points": MAX_MAX_POINTS}).json()
+    default = client.get("/api/map", params={"node": 0}).json()
+    thin = client.get("/api/map", params={"node": 0, "max_points": 10}).json()
+    assert default["max_points"] == DEFAULT_MAX_POINTS and thin["max_points"] == 10
+    assert thin["ape"] == full["ape"]  # the APE uses every pose
+    for kind in ("estimate", "ground_truth"):
+        for whole, few, some in zip(full[kind], thin[kind], default[kind], strict=True):
+            assert len(whole["poses"]) == whole["total_poses"] == few["total_poses"]
+            assert len(few["poses"]) == min(10, whole["total_poses"])
+            assert len(some["poses"]) == min(DEFAULT_MAX_POINTS, whole["total_poses"])
+            assert few["poses"][0] == whole["poses"][0]
+            assert few["poses"][-1] == whole["poses"][-1]
+            assert all(p in whole["poses"] for p in few["poses"])
+    for bad in (1, MAX_MAX_POINTS + 1, "x"):
+        assert client.get("/api/map", params={"max_points": bad}).status_code == 422
+
+
+def test_map_draws_loop_closures_between_optimised_keyframes(client, run):
+    result, _ = run
+    body = client.get("/api/map", params={"node": 0, "max_points": MAX_MAX_POINTS}).json()
+    records = result.nodes[0].ledger.state.contract.records
+    assert body["loop_closures_total"] == len(records)
+    edges = body["loop_closure_edges"]
+    statuses = {e["status"] for e in edges}
+    assert "validated" in statuses and statuses - {"validated"}, statuses
+    assert len(edges) == len(records)  # an aligned map places every end
+    shown = {
+        (kind, t["robot"], int(p[0])): p[1:3]
+        for kind in ("estimate", "ground_truth")
+        for t in body[kind]
+        for p in t["poses"]
+    }
+    used = {tuple(int(v) for v in lc[:4]) for lc in body["loop_closures"]}
+    details = {r["index"]: r for r in client.get("/api/nodes/0/loop-closures").json()["items"]}
+    for e in edges:
+        r = details[e["index"]]
+        assert all(e[k] == r[k] for k in ("status", "security_level", "sender", "receiver"))
+        assert e["sender_xy"] == shown[(e["sender_end"], e["sender"], r["sender_keyframe"])]
+        assert e["receiver_xy"] == shown[(e["receiver_end"], e["receiver"], r["receiver_keyframe"])]
+        for end in ("sender", "receiver"):  # only robots the map leaves out stand at the truth
+            in_map = e[end] in body["included"]
+            assert e[f"{end}_end"] == ("estimate" if in_map else "ground_truth"), e
+        key = (e["sender"], r["sender_keyframe"], e["receiver"], r["receiver_keyframe"])
+        assert e["used"] == (key in used)
+        if e["used"]:  # secured mode: only validated closures enter the map
+            assert e["status"] == "validated"
+    assert [e["index"] for e in edges] == sorted(e["index"] for e in edges)
+
+
+def test_map_places_scenes_where_their_keyframes_are(client, run):
+    result, _ = run
+    body = client.get("/api/map", params={"node": 0}).json()
+    names = {s["name"] for s in body["scenes"]}
+    closed = {r.proposal.scene for r in result.nodes[0].ledger.state.contract.records}
+    assert closed <= names
+    xs = [p[1] for t in body["ground_truth"] for p in t["poses"]]
+    ys = [p[2] for t in body["ground_truth"] for p in t["poses"]]
+    for scene in body["scenes"]:
+        assert scene["observations"] >= 1
+        assert min(xs) <= scene["x"] <= max(xs) and min(ys) <= scene["y"] <= max(ys)
+
+
+def test_byzantine_robots_without_run_metadata_come_from_the_statuses(run):
+    result, messages = run
+    model = ReadModel(result.genesis.swarm)
+    keys = Keys(result.genesis.swarm)
+    for key, payload, t in messages:
+        if keys.parse(key)[1] == "status":
+            model.ingest(key, payload, wall=t)
+    assert model.run() is None
+    assert model.byzantine() == set(BYZANTINE)
+    with TestClient(create_app(model)) as c:
+        nodes = c.get("/api/nodes").json()
+        assert {n["id"] for n in nodes if n["byzantine"]} == set(BYZANTINE)
+        entries = c.get("/api/reputation", params={"node": 0}).json()["entries"]
+        assert {e["robot"] for e in entries if e["byzantine"]} == set(BYZANTINE)
 
 
 def test_proximity_and_run(client):
@@ -275,7 +371,8 @@ def test_block_window_keeps_the_last_200_and_forgets_their_transactions():
         model.ingest_record(key, _block_record(height))
         model.ingest_record(key, _block_record(height))  # duplicates are not double-counted
     kept = model.blocks(0, 0, 1000)
-    assert [b.height for b in kept] == list(range(100, 300))
+    assert kept.source == "gossip"
+    assert [b.height for b in kept.blocks] == list(range(100, 300))
     assert model.block(0, height=99) is None
     assert model.block(0, hash_=_block_record(99)["hash"]) is None
     assert model.block(0, height=100).hash == _block_record(100)["hash"]

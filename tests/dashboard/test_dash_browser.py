@@ -1,9 +1,13 @@
 """The dashboard page in a real browser: headless Debian chromium driven by Playwright.
 
-Starts a real `bftslam swarm` (processes over Zenoh) with its dashboard, loads the page, waits
-for the map to draw all robots and for the chain to grow, and saves a screenshot.
+Starts a real `bftslam swarm` (processes over Zenoh) with its dashboard, checks the REST API
+against it (blocks come from the nodes' ``chain`` queryables), loads the page, waits for the map
+to draw all robots, scenes and loop-closure edges, for the chain to grow and for the Byzantine
+robots to be marked, measures the update rate, and saves a screenshot in the test's output
+folder (``tmp_path``; keep it with ``--basetemp DIR``).
 """
 
+import itertools
 import shutil
 import signal
 import subprocess
@@ -70,6 +74,10 @@ def max_height(page) -> int:
     return max((int(c) for c in cells if c.strip().isdigit()), default=-1)
 
 
+def _canvas(page, name: str) -> int:
+    return int(page.eval_on_selector("canvas#map", f"c => Number(c.dataset.{name}) || 0"))
+
+
 def test_rest_api_of_a_live_swarm(live_swarm):
     nodes = httpx.get(f"{live_swarm}/api/nodes").json()
     assert sorted(n["id"] for n in nodes) == list(range(8))
@@ -81,6 +89,23 @@ def test_rest_api_of_a_live_swarm(live_swarm):
     assert httpx.get(f"{live_swarm}/api/proximity").status_code == 200
     reputation = httpx.get(f"{live_swarm}/api/reputation", params={"node": 0})
     assert reputation.status_code == 200
+    deadline = time.monotonic() + 60
+    while True:  # node 0's canonical chain, fetched from its chain queryable, reaches its head
+        head = httpx.get(f"{live_swarm}/api/nodes/0").json()["head"]
+        page = httpx.get(
+            f"{live_swarm}/api/nodes/0/blocks",
+            params={"from_height": max(0, head["height"] - 20), "limit": 50},
+        ).json()
+        hashes = [b["hash"] for b in page["blocks"]]
+        if page["source"] == "chain" and head["hash"] in hashes:
+            break
+        assert time.monotonic() < deadline, (page["source"], head, hashes[-3:])
+        time.sleep(0.5)
+    assert all(b["parent_hash"] == a["hash"] for a, b in itertools.pairwise(page["blocks"]))
+    by_height = httpx.get(f"{live_swarm}/api/nodes/0/blocks/{head['height']}").json()
+    assert by_height["hash"] == head["hash"]
+    small = httpx.get(f"{live_swarm}/api/map", params={"node": 0, "max_points": 20}).json()
+    assert all(len(t["poses"]) <= 20 for t in small["estimate"] + small["ground_truth"])
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
@@ -92,6 +117,20 @@ def test_page_draws_the_live_swarm(live_swarm, tmp_path):
         page.goto(live_swarm + "/")
         page.wait_for_selector('canvas#map[data-robots="8"]', timeout=60_000)
         assert page.locator("#heads tbody tr").count() == 8
+        page.wait_for_function(  # loop closures drawn between optimised keyframes, scenes
+            "() => { const c = document.querySelector('canvas#map');"
+            " return Number(c.dataset.loopClosures) > 0 && Number(c.dataset.scenes) > 0; }",
+            timeout=90_000,
+        )
+        # Byzantine robots 6 and 7 are marked on the map and in the reputation bars
+        page.wait_for_selector('canvas#map[data-byzantine="2"]', timeout=30_000)
+        page.wait_for_selector('#bars[data-byzantine="2"]', timeout=30_000)
+        assert page.locator("#heads td.byz").count() == 2
+        assert page.locator("#blocks tbody tr").count() > 0
+        draws, t0 = _canvas(page, "draws"), time.monotonic()
+        page.wait_for_timeout(5_000)
+        rate = (_canvas(page, "draws") - draws) / (time.monotonic() - t0)
+        assert rate >= 1.0, f"the page redrew {rate:.2f} times a second"
         first = max_height(page)
         page.wait_for_function(
             "h => Math.max(...[...document.querySelectorAll('#heads tbody tr td:nth-child(2)')]"
@@ -100,6 +139,8 @@ def test_page_draws_the_live_swarm(live_swarm, tmp_path):
             timeout=60_000,
         )
         assert max_height(page) > first
-        page.screenshot(path=str(tmp_path / "dashboard.png"))
+        lcs = {k: _canvas(page, k) for k in ("lcValidated", "lcPending", "lcRefused")}
+        page.screenshot(path=str(tmp_path / "dashboard.png"), full_page=True)
         browser.close()
     assert (tmp_path / "dashboard.png").stat().st_size > 10_000
+    print(f"screenshot {tmp_path / 'dashboard.png'}; redraws/s {rate:.2f}; loop closures {lcs}")
