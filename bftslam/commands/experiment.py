@@ -11,7 +11,7 @@ from typing import Any
 
 from bftslam.errors import CliError
 from bftslam.experiment.figures import write_figures
-from bftslam.experiment.report import write_report
+from bftslam.experiment.report import publish, write_report
 from bftslam.experiment.runner import run_suite
 from bftslam.experiment.suite import SuiteError, load_suite, suite_names
 
@@ -48,6 +48,13 @@ def register(subparsers: Any) -> None:
         default=None,
         help="the thesis's artificial loop closure between each honest robot and robot 0",
     )
+    p.add_argument(
+        "--publish",
+        type=Path,
+        default=None,
+        metavar="DOC.md",
+        help="also put the report and figures into this document (e.g. docs/results.md)",
+    )
     p.set_defaults(func=run)
 
 
@@ -80,6 +87,12 @@ def run(args: argparse.Namespace) -> int:
     result = run_suite(suite, out, args.seeds, args.jobs, args.initial_loop_closures)
     figures = write_figures(result.rows, out)
     report = write_report(suite, result, figures, out)
+    if args.publish is not None:
+        try:
+            publish(report, figures, args.publish, suite.name)
+        except OSError as exc:
+            raise CliError(f"{args.publish}: cannot write: {exc.strerror or exc}") from exc
+        print(f"published the report into {args.publish}")
     ok = len(
         {
             (r["study"], r["robots"], r["byzantine"], r["attack"], r["threshold"], r["seed"])

@@ -339,3 +339,30 @@ def _scale_section(rows: Sequence[Row]) -> list[str]:
         ],
         body,
     )
+
+
+def publish(report: Path, figures: Sequence[Path], document: Path, suite: str) -> Path:
+    """Put ``report`` (and its figures) into ``document`` as the section of ``suite``.
+
+    The section lives between ``<!-- suite:NAME -->`` and ``<!-- /suite:NAME -->`` markers and
+    replaces the previous one; figures are copied to ``<document folder>/results/NAME/`` and
+    their links rewritten. Other sections and any text outside markers are kept.
+    """
+    import shutil
+
+    folder = document.parent / "results" / suite
+    folder.mkdir(parents=True, exist_ok=True)
+    for figure in figures:
+        shutil.copyfile(figure, folder / figure.name)
+    body = report.read_text().replace("](figures/", f"](results/{suite}/")
+    body = body.replace("# Experiment `", "## Experiment `", 1).replace("\n## ", "\n### ")
+    start, end = f"<!-- suite:{suite} -->", f"<!-- /suite:{suite} -->"
+    section = f"{start}\n{body.strip()}\n{end}"
+    text = document.read_text() if document.exists() else "# Results\n"
+    if start in text and end in text:
+        head, rest = text.split(start, 1)
+        text = head + section + rest.split(end, 1)[1]
+    else:
+        text = text.rstrip() + "\n\n" + section + "\n"
+    document.write_text(text)
+    return document

@@ -191,3 +191,26 @@ def test_an_unknown_suite_is_a_one_line_error():
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "shipped suites" in proc.stderr
+
+
+def test_publish_replaces_only_its_own_section(tmp_path):
+    from bftslam.experiment.report import publish
+
+    figure = tmp_path / "figures" / "rmse_box.png"
+    figure.parent.mkdir()
+    figure.write_bytes(b"png")
+    report = tmp_path / "report.md"
+    doc = tmp_path / "docs" / "results.md"
+    doc.parent.mkdir()
+    doc.write_text("# Results\n\nHand-written notes stay.\n")
+    for run in ("first", "second"):
+        report.write_text(
+            f"# Experiment `thesis`\n\n## Table\n\n{run}\n\n![x](figures/rmse_box.png)\n"
+        )
+        publish(report, [figure], doc, "thesis")
+        publish(report, [figure], doc, "collusion")
+    text = doc.read_text()
+    assert "Hand-written notes stay." in text
+    assert "first" not in text and text.count("second") == 2
+    assert "](results/thesis/rmse_box.png)" in text
+    assert (doc.parent / "results" / "collusion" / "rmse_box.png").read_bytes() == b"png"
