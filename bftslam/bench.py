@@ -152,7 +152,8 @@ def run_all(
         rows.append(
             _row(
                 f"contract replay, {r['proposals']} proposals {label} covariance",
-                f"{r['per_second']:,.0f}/s ({r['triangles']:,} triangles)",
+                f"{r['per_second']:,.0f}/s on one core ({r['per_wall_second']:,.0f}/s wall;"
+                f" {r['triangles']:,} triangles)",
                 ">= 20,000/s",
                 r["per_second"] >= 20_000,
             )

@@ -83,9 +83,11 @@ class LoopClosureRecord:
         )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ProposalOutcome:
-    """What one call to ``LoopClosureContract.propose`` did."""
+    """What one call to ``LoopClosureContract.propose`` did. Read-only by convention (not
+    ``frozen``: one is made per proposal and a frozen dataclass costs a ``__setattr__`` per
+    field)."""
 
     index: int
     status: Status
@@ -255,66 +257,91 @@ class LoopClosureContract:
     def propose(self, proposal: LoopClosureProposal) -> ProposalOutcome:
         """Apply one proposal (already checked by ``LoopClosureProposal.validated``)."""
         index = len(self.records)
-        reason = self._refusal(proposal)
+        sender, scene = proposal.sender, proposal.scene
+        tail = (sender, proposal.sender_keyframe)
+        head = (proposal.receiver, proposal.receiver_keyframe)
+        edge_key = (scene, *tail, *head)
+        reason = self._refusal(proposal, edge_key)
         if reason is not None:
             self.records.append(LoopClosureRecord(index, proposal, Status.REFUSED, reason))
             return ProposalOutcome(index, Status.REFUSED, reason, (), ())
 
-        self.balances[proposal.sender] -= self.params.stake
+        params = self.params
+        self.balances[sender] -= params.stake
         record = LoopClosureRecord(index, proposal, Status.PENDING)
         record.geometry = edge_geometry(proposal)
         self.records.append(record)
-        self._by_edge[proposal.edge_key] = index
+        self._by_edge[edge_key] = index
 
         touched_levels: dict[int, int] = {}
-        new_triangles = self._close_triangles(record, touched_levels)
-        self._out_edges.setdefault((proposal.scene, proposal.tail), {})[proposal.head] = index
-        self._in_edges.setdefault((proposal.scene, proposal.head), {})[proposal.tail] = index
+        new_triangles = self._close_triangles(record, scene, tail, head, touched_levels)
+        out_key, in_key = (scene, tail), (scene, head)
+        out_edges = self._out_edges.get(out_key)
+        if out_edges is None:
+            out_edges = self._out_edges[out_key] = {}
+        out_edges[head] = index
+        in_edges = self._in_edges.get(in_key)
+        if in_edges is None:
+            in_edges = self._in_edges[in_key] = {}
+        in_edges[tail] = index
+        if not touched_levels:
+            return ProposalOutcome(index, Status.PENDING, None, (), ())
 
         newly_validated = []
         for i in sorted(touched_levels):
             member = self.records[i]
-            sender = member.proposal.sender
+            member_sender = member.proposal.sender
             if member.status is Status.VALIDATED:
-                self.reputation[sender] += member.security_level - touched_levels[i]
-            elif member.security_level >= self.params.security_threshold:
+                self.reputation[member_sender] += member.security_level - touched_levels[i]
+            elif member.security_level >= params.security_threshold:
                 member.status = Status.VALIDATED
-                self.balances[sender] += self.params.stake + self.params.reward
-                self.reputation[sender] += member.security_level
+                self.balances[member_sender] += params.stake + params.reward
+                self.reputation[member_sender] += member.security_level
                 newly_validated.append(i)
         return ProposalOutcome(
             index, record.status, None, tuple(new_triangles), tuple(newly_validated)
         )
 
-    def _refusal(self, proposal: LoopClosureProposal) -> RefusalReason | None:
-        if proposal.sender not in self.balances:
+    def _refusal(
+        self, proposal: LoopClosureProposal, edge_key: tuple[str, int, int, int, int]
+    ) -> RefusalReason | None:
+        balances = self.balances
+        if proposal.sender not in balances:
             return RefusalReason.UNKNOWN_SENDER
-        if proposal.receiver not in self.balances:
+        if proposal.receiver not in balances:
             return RefusalReason.UNKNOWN_RECEIVER
         if proposal.sender == proposal.receiver:
             return RefusalReason.SELF_LOOP
-        existing = self._by_edge.get(proposal.edge_key)
+        existing = self._by_edge.get(edge_key)
         if existing is not None:
             if self.records[existing].proposal == proposal:
                 return RefusalReason.REPLAY
             return RefusalReason.DUPLICATE
-        if self.balances[proposal.sender] < self.params.stake:
+        if balances[proposal.sender] < self.params.stake:
             return RefusalReason.INSUFFICIENT_BALANCE
         return None
 
     def _close_triangles(
-        self, record: LoopClosureRecord, touched_levels: dict[int, int]
+        self,
+        record: LoopClosureRecord,
+        scene: str,
+        tail: tuple[int, int],
+        head: tuple[int, int],
+        touched_levels: dict[int, int],
     ) -> list[Triangle]:
         """Find the accepted triangles ``new -> q -> r -> new`` and register them.
 
-        ``touched_levels`` receives, for every member of a new triangle, its level before.
+        ``tail`` / ``head`` are the new record's vertices at ``scene``; ``touched_levels``
+        receives, for every member of a new triangle, its level before.
         """
-        p = record.proposal
         found: list[Triangle] = []
-        out_of_head = self._out_edges.get((p.scene, p.head))
-        into_tail = self._in_edges.get((p.scene, p.tail))
-        if not out_of_head or not into_tail:
+        out_of_head = self._out_edges.get((scene, head))
+        if not out_of_head:
             return found
+        into_tail = self._in_edges.get((scene, tail))
+        if not into_tail:
+            return found
+        p = record.proposal
         thirds = out_of_head.keys() & into_tail.keys()
         params = self.params
         geometry = record.geometry
