@@ -38,6 +38,20 @@ class ContractParams:
     reward: int = 1
 
     def __post_init__(self) -> None:
+        for name in ("security_threshold", "initial_balance", "stake", "reward"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ContractError(f"{name} must be an integer")
+            if not -(2**63) <= value < 2**63:
+                raise ContractError(f"{name} must fit in 64 bits")
+        if self.security_threshold >= 2**32:
+            raise ContractError("security_threshold must be below 2**32")
+        for name in ("translation_tolerance", "rotation_tolerance", "chi2_threshold"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ContractError(f"{name} must be a number")
+            if not -1e308 < value < 1e308:  # excludes NaN, infinities and huge integers
+                raise ContractError(f"{name} must be finite")
         if self.security_threshold < 1:
             raise ContractError("security_threshold must be >= 1")
         if not self.translation_tolerance > 0 or not self.rotation_tolerance > 0:
@@ -54,6 +68,8 @@ class ContractParams:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ContractParams:
         """Build from a dict; unknown keys raise ``ContractError``."""
+        if not isinstance(data, dict):
+            raise ContractError("contract parameters must be a JSON object")
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:

@@ -132,9 +132,9 @@ class LoopClosureProposal:
         missing = [k for k in required if k not in data]
         if missing:
             raise InvalidProposal(f"missing field(s): {', '.join(missing)}")
-        unknown = sorted(set(data) - set(required) - set(optional))
+        unknown = sorted(repr(k)[:40] for k in set(data) - set(required) - set(optional))
         if unknown:
-            raise InvalidProposal(f"unknown field(s): {', '.join(unknown)}")
+            raise InvalidProposal(f"unknown field(s): {', '.join(unknown[:5])}")
         covariance = data.get("covariance")
         if covariance is not None:
             if (
@@ -176,7 +176,10 @@ def _as_tuple(name: str, value: Any, length: int) -> tuple[float, ...]:
     for v in value:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise InvalidProposal(f"{name} must be a list of {length} numbers")
-        out.append(float(v))
+        try:
+            out.append(float(v))
+        except OverflowError:  # an integer beyond the float range
+            raise InvalidProposal(f"{name} must hold {length} finite numbers") from None
     return tuple(out)
 
 

@@ -167,8 +167,8 @@ def load_key_file(path: str | Path) -> KeyFile:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise KeyFileError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise KeyFileError(f"{path}: not valid JSON") from exc
+    except (ValueError, RecursionError):  # bad UTF-8 or JSON, huge integers, deep nesting
+        raise KeyFileError(f"{path}: not valid JSON") from None
     if not isinstance(data, dict):
         raise KeyFileError(f"{path}: a key file must be a JSON object")
     robot = data.get("robot")

@@ -15,7 +15,6 @@ JSON file::
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
@@ -25,6 +24,7 @@ from contracts import ContractError, ContractParams
 from node import crypto
 from node.codec import Writer
 from node.errors import GenesisError
+from node.keys import SWARM_PATTERN
 
 MAGIC_GENESIS = 0x47  # "G"
 GENESIS_VERSION = 1
@@ -60,8 +60,12 @@ class Genesis:
         auths = tuple(sorted((int(r), bytes(k)) for r, k in self.authorities))
         object.__setattr__(self, "authorities", auths)
         n = len(auths)
-        if not isinstance(self.swarm, str) or not 0 < len(self.swarm) <= MAX_SWARM_LENGTH:
-            raise GenesisError(f"swarm must be a string of 1..{MAX_SWARM_LENGTH} characters")
+        if not isinstance(self.swarm, str) or not SWARM_PATTERN.match(self.swarm):
+            raise GenesisError(
+                f"swarm must be 1..{MAX_SWARM_LENGTH} of [A-Za-z0-9_-] (it names Zenoh keys)"
+            )
+        if not isinstance(self.contract_params, ContractParams):
+            raise GenesisError("contract_params must be ContractParams")
         if not 0 < n <= MAX_AUTHORITIES:
             raise GenesisError(f"need 1..{MAX_AUTHORITIES} authorities, got {n}")
         ids = [r for r, _ in auths]
@@ -80,11 +84,11 @@ class Genesis:
             raise GenesisError(f"signer_limit must be in 1..{n}, got {self.signer_limit}")
         for name in ("block_period_s", "out_of_turn_delay_s", "max_future_drift_s"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1e308:
                 raise GenesisError(f"{name} must be a finite number >= 0")
         if not self.block_period_s > 0:
             raise GenesisError("block_period_s must be > 0")
-        if not math.isfinite(self.genesis_time) or self.genesis_time < 0:
+        if not isinstance(self.genesis_time, (int, float)) or not 0 <= self.genesis_time < 1e308:
             raise GenesisError("genesis_time must be a finite number >= 0")
         for name in ("max_block_txs", "max_tx_bytes", "max_block_bytes"):
             v = getattr(self, name)
@@ -196,9 +200,9 @@ class Genesis:
         if not isinstance(data, dict):
             raise GenesisError("genesis must be a JSON object")
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(repr(k)[:40] for k in set(data) - known)
         if unknown:
-            raise GenesisError(f"unknown field(s): {', '.join(unknown)}")
+            raise GenesisError(f"unknown field(s): {', '.join(unknown[:5])}")
         for name in ("swarm", "authorities"):
             if name not in data:
                 raise GenesisError(f"missing field: {name}")
@@ -221,13 +225,15 @@ class Genesis:
         kwargs["authorities"] = tuple(auths)
         try:
             kwargs["contract_params"] = ContractParams.from_dict(data.get("contract_params") or {})
-        except (ContractError, AttributeError) as exc:
+        except ContractError as exc:
             raise GenesisError(f"contract_params: {exc}") from exc
         for name in ("block_period_s", "out_of_turn_delay_s", "genesis_time", "max_future_drift_s"):
             if name in kwargs:
                 v = kwargs[name]
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     raise GenesisError(f"{name} must be a number")
+                if not -1e308 < v < 1e308:  # NaN, infinities, integers beyond the float range
+                    raise GenesisError(f"{name} must be a finite number >= 0")
                 kwargs[name] = float(v)
         if "signer_limit" in kwargs and (
             isinstance(kwargs["signer_limit"], bool) or not isinstance(kwargs["signer_limit"], int)
@@ -251,6 +257,8 @@ def load_genesis(path: str | Path) -> Genesis:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise GenesisError(f"{path}: not valid JSON (line {exc.lineno})") from exc
+    except (ValueError, RecursionError):  # huge integers, deep nesting
+        raise GenesisError(f"{path}: not valid JSON (number too long or too deep)") from None
     try:
         return Genesis.from_dict(data)
     except GenesisError as exc:

@@ -58,7 +58,10 @@ def _int(data: dict[str, Any], key: str, lo: int, hi: int) -> int:
 def _float_value(value: object, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise DecodeError(f"{key} must be a number")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise DecodeError(f"{key} must be finite") from None
     if not math.isfinite(out):
         raise DecodeError(f"{key} must be finite")
     return out
@@ -111,9 +114,10 @@ def _fields(data: object, name: str, keys: tuple[str, ...]) -> dict[str, Any]:
     missing = [k for k in keys if k not in data]
     if missing:
         raise DecodeError(f"{name}: missing field(s) {', '.join(missing)}")
-    unknown = sorted(str(k) for k in data if k not in keys)
+    unknown = sorted(repr(k)[:40] for k in data if k not in keys)
     if unknown:
-        raise DecodeError(f"{name}: unknown field(s) {', '.join(unknown)}")
+        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+        raise DecodeError(f"{name}: unknown field(s) {', '.join(unknown[:5])}{more}")
     return data
 
 
@@ -450,11 +454,15 @@ def _reject_constant(name: str) -> Any:
 
 def decode_message(data: bytes, max_size: int = DEFAULT_MAX_SIZE) -> Message:
     """Parse and validate a wire message; raise ``DecodeError`` with a one-line reason."""
+    if not isinstance(data, (bytes, bytearray)):
+        raise DecodeError("a message must be bytes")
     if len(data) > max_size:
         raise DecodeError(f"message of {len(data)} bytes exceeds the limit of {max_size}")
     try:
         obj = json.loads(data.decode("utf-8"), parse_constant=_reject_constant)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:
+        # ValueError: invalid UTF-8, JSONDecodeError, integers beyond Python's str-conversion
+        # limit; RecursionError: nesting deeper than the interpreter's stack.
         raise DecodeError(f"bad JSON: {type(exc).__name__}") from None
     if not isinstance(obj, dict):
         raise DecodeError("a message must be a JSON object")

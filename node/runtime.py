@@ -33,7 +33,7 @@ import numpy as np
 
 from contracts import LoopClosureProposal, Status
 from node import crypto
-from node.attacks import Attack
+from node.attacks import Attack, AttackContext, BlockPlan, Injection
 from node.block import Block
 from node.errors import DecodeError, NodeError
 from node.genesis import Genesis
@@ -190,6 +190,7 @@ class NodeRuntime:
         self._schedule = _Schedule()
         self._estimate: MapEstimate | None = None
         self.latest_estimate_json: dict[str, Any] | None = None
+        self._attack_memory: dict[str, Any] = {}  # the attack's scratch state (node.attacks)
         self._nonce = self.ledger.state.next_nonce(self.robot)
         if store is not None:
             for tx in store.load_mempool():
@@ -414,19 +415,52 @@ class NodeRuntime:
             return
         proposal = msg.to_proposal()
         if self.config.attack is not None:
-            proposal = self.config.attack.apply(proposal, self.rng)
+            proposal = self.config.attack.distort(proposal, self._attack_context())
         self._propose(proposal)
 
     def _propose(self, proposal: LoopClosureProposal) -> None:
+        tx = self._submit(proposal)
+        if tx is None:
+            return
+        if self._store is not None:
+            self._store.save_mempool(self.ledger.mempool_transactions())
+        if self.config.attack is not None:
+            self._inject(self.config.attack.after_transaction(tx, self._attack_context()))
+
+    def _submit(self, proposal: LoopClosureProposal) -> Transaction | None:
+        """Sign ``proposal`` with the next nonce, admit it and gossip it (not persisted)."""
         tx = make_proposal_tx(self.genesis, self._seed, self.robot, self._nonce, proposal)
         verdict = self.ledger.add_transaction(tx)
         if verdict != "accepted":
             self._drop(f"own_tx:{verdict}")
-            return
+            return None
         self._nonce += 1
-        if self._store is not None:
-            self._store.save_mempool(self.ledger.mempool_transactions())
         self._publish("tx", tx.encode())
+        return tx
+
+    # -- attacks (node.attacks: a Byzantine node's hooks) ------------------------------------------
+
+    def _attack_context(self) -> AttackContext:
+        return AttackContext(
+            self.robot,
+            self.genesis,
+            self._seed,
+            self.ledger,
+            self.rng,
+            self.now,
+            self._nonce,
+            self._attack_memory,
+            self.counters,
+        )
+
+    def _inject(self, injection: Injection) -> None:
+        """Sign and send an attack's proposals, publish its raw payloads."""
+        for proposal in injection.proposals:
+            self._submit(proposal)
+        if injection.proposals and self._store is not None:
+            self._store.save_mempool(self.ledger.mempool_transactions())
+        for topic, payload in injection.payloads:
+            self._publish(topic, payload)
 
     # -- gossip ------------------------------------------------------------------------------------
 
@@ -608,6 +642,9 @@ class NodeRuntime:
         return round(self.now * 1000.0)
 
     def _maybe_produce_block(self) -> None:
+        attack = self.config.attack
+        if attack is not None:
+            self._inject(attack.before_block(self._attack_context()))
         due = self.ledger.next_block_time_ms(self.robot)
         now_ms = self._now_ms()
         if due is None or now_ms < due:
@@ -617,9 +654,15 @@ class NodeRuntime:
         block = self.ledger.build_block(self.robot, self._seed, max(due, now_ms))
         if block is None:
             return
-        if self._import(block, relay=False):
-            self.counters["blocks_produced"] += 1
-            self._publish("block", block.encode())
+        plan = BlockPlan(keep=(block,))
+        if attack is not None:
+            plan = attack.produce(block, self._attack_context())
+        for kept in plan.keep:
+            if self._import(kept, relay=False):
+                self.counters["blocks_produced"] += 1
+                self._publish("block", kept.encode())
+        for forged in plan.forged:
+            self._publish("block", forged.encode())
 
     def _announce_head(self) -> None:
         head = self.ledger.head

@@ -93,6 +93,10 @@ def read_proposals(path: str) -> list[LoopClosureProposal]:
                     proposals.append(LoopClosureProposal.from_dict(json.loads(line)))
                 except json.JSONDecodeError as exc:
                     raise CliError(f"{path}: line {number}: invalid JSON: {exc.msg}") from exc
+                except ValueError:  # json's limit on the digits of an integer
+                    raise CliError(f"{path}: line {number}: number too long") from None
+                except RecursionError:
+                    raise CliError(f"{path}: line {number}: JSON nested too deeply") from None
                 except InvalidProposal as exc:
                     raise CliError(f"{path}: line {number}: {exc}") from exc
         except UnicodeDecodeError as exc:
