@@ -7,6 +7,10 @@ one that dies before its time is reported and stops the run with a non-zero exit
 ``--duration`` (or on Ctrl-C) the nodes are told to finish, and once each has published its
 final map and status they are stopped, then the recorder and the router; the recording is
 evaluated and the headline printed.
+
+Faults (``--faults FILE`` or the scenario's ``[[fault]]``): see ``bftslam.swarm_faults``. A
+scheduled kill is an expected exit; a node still down at the end is not waited for; the run
+metadata lists the schedule and, before the finish, what was injected.
 """
 
 from __future__ import annotations
@@ -25,10 +29,14 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from bftslam.errors import CliError
+from bftslam.swarm_faults import FaultRunner, load_fault_schedule
 from node import crypto
-from node.genesis import make_dev_genesis, save_genesis
+from node.attacks import AttackError, parse_attack, with_group
+from node.genesis import load_genesis, make_dev_genesis, save_genesis
 from node.keys import Keys
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+from simulator.errors import ScenarioError
+from simulator.scenario import load_scenario
 
 console = Console(stderr=True)
 
@@ -53,6 +61,8 @@ class SwarmOptions:
     dashboard_port: int | None = 8000
     startup_timeout_s: float = 60.0
     finish_timeout_s: float = 600.0
+    faults: str | None = None
+    """A ``[[fault]]`` TOML file (default: the scenario's own ``[[fault]]`` array, if any)."""
 
     def pgo_interval_s(self) -> float:
         """Simulated seconds between map optimisations: GNC is ~50x dearer than plain LM."""
@@ -103,10 +113,11 @@ class Supervisor:
     log_dir: Path
     children: dict[str, Child] = field(default_factory=dict)
 
-    def start(self, name: str, argv: list[str]) -> Child:
-        """Start ``python -m bftslam ARGV`` in its own session, logging to ``NAME.log``."""
+    def start(self, name: str, argv: list[str], append: bool = False) -> Child:
+        """Start ``python -m bftslam ARGV`` in its own session, logging to ``NAME.log``
+        (``append``: after the log of an earlier run of ``name``, for a restart)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
+        log = open(self.log_dir / f"{name}.log", "ab" if append else "wb")  # noqa: SIM115
         process = subprocess.Popen(
             [sys.executable, "-m", "bftslam", *argv],
             stdout=log,
@@ -140,6 +151,17 @@ class Supervisor:
                 child.process.wait()
         child.log.close()
         return child.process.returncode
+
+    def kill(self, name: str) -> None:
+        """SIGKILL a child on purpose (a scheduled fault, not a failure) and reap it."""
+        child = self.children.get(name)
+        if child is None:
+            return
+        child.expected_exit = True
+        if child.process.poll() is None:
+            child.process.kill()
+            child.process.wait()
+        child.log.close()
 
     def stop_all(self) -> None:
         """Stop every child still running."""
@@ -263,6 +285,18 @@ def prepare(opts: SwarmOptions) -> tuple[Path, Path]:
     return genesis_path, out / "keys"
 
 
+def _check_scenario(opts: SwarmOptions) -> None:
+    """Load the scenario as the simulator will (before any process starts); ``CliError``."""
+    try:
+        scenario = load_scenario(opts.scenario)
+    except ScenarioError as exc:
+        raise CliError(str(exc)) from exc
+    try:
+        scenario.with_overrides(n_robots=opts.robots, duration_s=opts.duration)
+    except ScenarioError as exc:
+        raise CliError(f"{opts.scenario} with --robots {opts.robots}: {exc}") from exc
+
+
 def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
     """Run the swarm and evaluate it; return ``summary.json``'s content."""
     if not 3 <= opts.robots <= 64:
@@ -271,6 +305,16 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         raise CliError("--byzantine must be between 0 and robots - 1")
     if opts.speed <= 0 or opts.duration <= 0:
         raise CliError("--speed and --duration must be positive")
+    if opts.seed < 0:
+        raise CliError("--seed must be >= 0")
+    try:
+        parse_attack(with_group(opts.attack, opts.byzantine_ids()))
+    except AttackError as exc:
+        raise CliError(f"--attack: {exc}") from exc
+    _check_scenario(opts)
+    schedule = load_fault_schedule(
+        opts.faults, opts.scenario, opts.robots, not opts.no_proximity_filter
+    )
     if opts.dashboard_port is not None and not port_free(opts.dashboard_port):
         raise CliError(
             f"port {opts.dashboard_port} is in use: pick another with --port or use --no-dashboard"
@@ -283,6 +327,18 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
     wall_start = time.time()
     interrupted = False
     transport: ZenohTransport | None = None
+    node_argvs: dict[int, list[str]] = {}
+    faults = (
+        FaultRunner(
+            schedule,
+            supervisor,
+            node_argvs.__getitem__,
+            lambda robot: opts.out / f"node{robot}",
+            load_genesis(genesis_path),
+        )
+        if schedule is not None
+        else None
+    )
     try:
         supervisor.start("router", ["router", "--listen", endpoint])
         transport = _open_client(endpoint, 15.0, supervisor)
@@ -338,9 +394,10 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 endpoint,
             ]
             if robot in byzantine:
-                argv += ["--attack", opts.attack]
+                argv += ["--attack", with_group(opts.attack, byzantine)]
             if opts.no_proximity_filter:
                 argv.append("--no-proximity-filter")
+            node_argvs[robot] = argv
             supervisor.start(f"node{robot}", argv)
         console.print(
             f"[bold]bftslam swarm[/]: {opts.robots} robots ({len(byzantine)} Byzantine "
@@ -366,6 +423,8 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             "speed": opts.speed,
             "wall_start": wall_start,
         }
+        if schedule is not None:
+            run_meta["faults"] = {"schedule": schedule.describe(), "injected": []}
         transport.publish(run_key, json.dumps(run_meta).encode())
         sim = supervisor.start(
             "simulator",
@@ -387,6 +446,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 "client",
                 "--connect",
                 endpoint,
+                *(["--faults", opts.faults] if opts.faults is not None else []),
             ],
         )
         sim_wall_start = time.monotonic()
@@ -401,6 +461,8 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             ) as progress:
                 task = progress.add_task("run", total=opts.duration, heads="")
                 while sim.process.poll() is None:
+                    if faults is not None:
+                        faults.step(watcher.sim_t, time.monotonic() - sim_wall_start)
                     _check_children(supervisor)
                     heights = [
                         s.get("head", {}).get("height", 0) for s in watcher.statuses.values()
@@ -410,7 +472,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                         completed=min(watcher.sim_t, opts.duration),
                         heads=f"heights {min(heights, default=0)}-{max(heights, default=0)}",
                     )
-                    time.sleep(0.25)
+                    time.sleep(faults.sleep_s(watcher.sim_t, opts.speed) if faults else 0.25)
                 progress.update(task, completed=opts.duration)
             sim.expected_exit = True
             if sim.process.returncode != 0:
@@ -423,6 +485,9 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             console.print("[yellow]interrupted: finishing the run[/]")
             supervisor.stop("simulator", "SIGINT")
         sim_wall = time.monotonic() - sim_wall_start
+        if faults is not None and schedule is not None:
+            run_meta["faults"] = {"schedule": schedule.describe(), "injected": faults.injected}
+            transport.publish(run_key, json.dumps(run_meta).encode())
         transport.publish(
             keys.swarm_topic("control"),
             json.dumps(
@@ -436,7 +501,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             ).encode(),
         )
         _wait(
-            lambda: watcher.final >= set(range(opts.robots)),
+            lambda: watcher.final >= set(range(opts.robots)) - (faults.down if faults else set()),
             opts.finish_timeout(),
             supervisor,
             watcher,
@@ -457,7 +522,13 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         if transport is not None:
             transport.close()
         supervisor.stop("router")
-    return _evaluate(opts, interrupted)
+    summary = _evaluate(opts, interrupted)
+    if faults is not None:
+        from bftslam.evaluation.export import write_json
+
+        faults.patch_summary(summary)
+        write_json(opts.out / "evaluation" / "summary.json", summary)
+    return summary
 
 
 def _evaluate(opts: SwarmOptions, interrupted: bool) -> dict[str, Any]:

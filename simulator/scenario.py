@@ -9,7 +9,8 @@ through gaps of at least 3 m.
 
 A scenario is loaded from TOML (``load_scenario``); any key may be omitted (default used); an
 unknown key, a wrong type or an out-of-range value raises ``ScenarioError`` with a one-line
-message naming the file and the key.
+message naming the file and the key. A ``[[fault]]`` array is the scenario's fault schedule
+(``simulator.faults``), not a scenario parameter.
 """
 
 from __future__ import annotations
@@ -192,6 +193,7 @@ _POSITIVE = (
     "proximity_period_s",
 )
 _NON_NEGATIVE = (
+    "seed",
     "wall_thickness",
     "turn_time_min",
     "ground_truth_period_s",
@@ -214,10 +216,9 @@ class _FieldError(Exception):
 def _number(value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _FieldError("must be a number")
-    out = float(value)
-    if not math.isfinite(out):
+    if not -1e308 < value < 1e308:  # NaN, infinities, integers beyond the float range
         raise _FieldError("must be finite")
-    return out
+    return float(value)
 
 
 def _integer(value: Any) -> int:
@@ -298,6 +299,8 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
     known = {f.name for f in fields(Scenario)}
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
+        if key == "fault":
+            continue  # the scenario's fault schedule, read by simulator.faults.load_faults
         if key not in known:
             raise ScenarioError(f"{source}: unknown key {key!r}")
         parser = _PARSERS.get(key, _number)
@@ -323,4 +326,8 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{p}: cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{p}: not UTF-8 text") from None
+    except (ValueError, RecursionError):  # tomllib: huge integers, deep nesting
+        raise ScenarioError(f"{p}: invalid TOML: number too long or nested too deeply") from None
     return scenario_from_dict(data, str(p))

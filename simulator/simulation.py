@@ -15,6 +15,12 @@ messages: every robot's keyframe 0, the first proximity graph, ...). Order withi
 Randomness: one ``numpy.random.SeedSequence(seed)`` spawns independent generators for control
 (one per robot), odometry (one per robot), loop-closure noise and random placement, so the same
 seed gives a bit-identical stream. No global random state.
+
+Faults (``simulator.faults``): while a partition is in force, pairs of robots in different
+groups are out of range whatever their distance (no proximity edge, no rendezvous). With
+``link_loss`` (the process swarm's model of ``drop``), every proximity edge is also left out with
+the drop share, drawn again every ``proximity_period_s`` from its own seeded generator; the
+in-memory bus drops single deliveries instead. Delay is not the simulator's.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from node.messages import (
     ProximityGraph,
     RobotStates,
 )
+from simulator.faults import FaultSchedule, FaultState
 from simulator.frontend import FrontEnd, in_range_pairs
 from simulator.scenario import Scenario, default_scenario
 from simulator.world import World
@@ -51,7 +58,13 @@ class Simulation:
     ``loop_closures`` (every measurement emitted so far).
     """
 
-    def __init__(self, scenario: Scenario | None = None, seed: int | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario | None = None,
+        seed: int | None = None,
+        faults: FaultSchedule | None = None,
+        link_loss: bool = False,
+    ) -> None:
         self.scenario = sc = scenario if scenario is not None else default_scenario()
         self.seed = sc.seed if seed is None else seed
         root = np.random.SeedSequence(self.seed)
@@ -75,6 +88,12 @@ class Simulation:
         self._last_proximity: tuple[tuple[int, int], ...] | None = None
         self._last_proximity_step = 0
         self._started = False
+        self.faults = faults.check(n) if faults is not None else FaultSchedule()
+        self.fault_state = FaultState()
+        self._next_fault = 0
+        self._link_loss = link_loss
+        self._loss_rng = np.random.Generator(np.random.PCG64(root.spawn(1)[0]))
+        self._lost: frozenset[tuple[int, int]] = frozenset()
 
     # -- views ---------------------------------------------------------------------------------
 
@@ -139,8 +158,8 @@ class Simulation:
                 out.extend(fe.take_keyframe(i, t, world.pose(i), odometer, turned))
         if self._gt_every and k % self._gt_every == 0:
             out.extend(GroundTruth(t, i, world.pose(i), None) for i in range(world.n))
-        pairs = in_range_pairs(world.x, world.y, sc.comm_range)
-        edges = tuple(pairs)
+        pairs = self._faulted(in_range_pairs(world.x, world.y, sc.comm_range), t, k)
+        edges = tuple(e for e in pairs if e not in self._lost) if self._lost else tuple(pairs)
         if edges != self._last_proximity or k - self._last_proximity_step >= self._proximity_every:
             out.append(ProximityGraph(t, edges))
             self._last_proximity = edges
@@ -153,3 +172,18 @@ class Simulation:
                     t, tuple((i, world.x[i], world.y[i], world.theta[i]) for i in range(world.n))
                 )
             )
+
+    def _faulted(self, pairs: list[tuple[int, int]], t: float, k: int) -> list[tuple[int, int]]:
+        """``pairs`` without the links the faults in force at ``t`` cut (updates the state)."""
+        events = self.faults.events
+        while self._next_fault < len(events) and events[self._next_fault].t <= t + 1e-9:
+            self.fault_state = self.fault_state.apply(events[self._next_fault])
+            self._next_fault += 1
+        state = self.fault_state
+        if state.groups:
+            pairs = [(i, j) for i, j in pairs if state.linked(i, j)]
+        if self._link_loss and self._proximity_every and k % self._proximity_every == 0:
+            share = state.drop
+            rng = self._loss_rng
+            self._lost = frozenset(p for p in pairs if share > 0 and rng.random() < share)
+        return pairs

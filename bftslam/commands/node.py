@@ -11,7 +11,7 @@ from typing import Any
 from bftslam.commands.zenoh_flags import add_zenoh_flags, open_transport
 from bftslam.errors import CliError
 from bftslam.shutdown import stop_on_signals
-from node.attacks import AttackError, parse_attack
+from node.attacks import ATTACK_KINDS, AttackError, Collude, parse_attack
 from node.crypto import load_key_file
 from node.errors import GenesisError, KeyFileError, NodeError, StoreError
 from node.genesis import load_genesis
@@ -36,8 +36,9 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--attack",
         default=None,
-        metavar="KIND[:PARAM]",
-        help="Byzantine behaviour: constant:9, random:9 (default honest)",
+        metavar="KIND[:PARAM][@GROUP]",
+        help=f"Byzantine behaviour, one of {', '.join(ATTACK_KINDS)} (see node.attacks; "
+        "default honest)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the node's own randomness")
     p.add_argument(
@@ -58,6 +59,8 @@ def register(subparsers: Any) -> None:
 
 def build_runtime(args: argparse.Namespace) -> tuple[NodeRuntime, BlockStore]:
     """Load genesis, key and store; one-line ``CliError`` naming the file on any problem."""
+    if args.seed < 0:
+        raise CliError("--seed must be >= 0")
     try:
         genesis = load_genesis(args.genesis)
     except GenesisError as exc:
@@ -72,6 +75,8 @@ def build_runtime(args: argparse.Namespace) -> tuple[NodeRuntime, BlockStore]:
         attack = parse_attack(args.attack)
     except AttackError as exc:
         raise CliError(str(exc)) from exc
+    if isinstance(attack, Collude) and args.id not in attack.group:
+        raise CliError(f"--attack {args.attack}: robot {args.id} is not in its colluding group")
     data = Path(args.data)
     try:
         data.mkdir(parents=True, exist_ok=True)
@@ -103,6 +108,13 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``node``."""
     logging.basicConfig(level=logging.WARNING, format=f"node {args.id}: %(message)s")
     runtime, store = build_runtime(args)
+    head = runtime.ledger.head
+    # One line for the operator: a restarted node resumes from the chain in its data directory.
+    print(
+        f"node {args.id}: ledger {Path(args.data) / 'ledger.sqlite'} at height {head.height} "
+        f"({head.hash.hex()[:8]}), mode {args.mode}, attack {args.attack or 'none'}",
+        flush=True,
+    )
     try:
         with stop_on_signals() as stop, open_transport(args) as transport:
             service = NodeService(runtime, transport)

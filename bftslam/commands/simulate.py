@@ -1,10 +1,21 @@
-"""``bftslam simulate``: the pymunk world over Zenoh, paced at ``--speed`` x real time."""
+"""``bftslam simulate``: the pymunk world over Zenoh, paced at ``--speed`` x real time.
+
+As a long-running service (``docker compose``, several hosts) ``--forever`` keeps simulating
+past the scenario's duration, ``--wait-for-nodes`` holds the first step until every robot's
+node serves its queryables, and ``--run-info`` publishes the run metadata that ``bftslam
+swarm`` publishes itself (the recorder, the dashboard and ``evaluate`` read it). ``--faults``
+(default: the scenario's own ``[[fault]]`` array) partitions the proximity graph and drops links
+from it (``simulator.faults``; kills and restarts are the launcher's).
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import threading
 import time
+from pathlib import Path
 from typing import Any
 
 from bftslam.commands.zenoh_flags import add_zenoh_flags, open_transport
@@ -12,7 +23,9 @@ from bftslam.errors import CliError
 from bftslam.shutdown import stop_on_signals
 from node.keys import Keys
 from node.messages import encode_message
+from node.transport.zenoh_adapter import ZenohTransport
 from simulator.errors import ScenarioError
+from simulator.faults import FaultSchedule, load_faults
 from simulator.publishing import key_for
 from simulator.scenario import Scenario, load_scenario
 from simulator.simulation import Simulation
@@ -43,8 +56,39 @@ def register(subparsers: Any) -> None:
         default=20.0,
         help="simulated seconds per wall second; 0 = as fast as possible",
     )
+    p.add_argument(
+        "--forever",
+        action="store_true",
+        help="keep simulating past the duration until SIGINT/SIGTERM (services)",
+    )
+    p.add_argument(
+        "--wait-for-nodes",
+        type=float,
+        default=None,
+        metavar="S",
+        help="before the first step, wait up to S wall seconds for every robot's node",
+    )
+    p.add_argument(
+        "--run-info",
+        metavar="FILE",
+        help="JSON object (byzantine, attack, mode, ...) to publish as the run metadata",
+    )
+    p.add_argument(
+        "--faults",
+        metavar="FILE",
+        help="[[fault]] TOML whose partitions and drops shape the proximity graph "
+        "(default: the scenario's [[fault]] array)",
+    )
     add_zenoh_flags(p)
     p.set_defaults(func=run)
+
+
+def faults_from_args(args: argparse.Namespace, scenario: Scenario) -> FaultSchedule:
+    """``--faults`` (else the scenario file's ``[[fault]]``), checked; one-line ``CliError``."""
+    try:
+        return load_faults(args.faults or args.scenario).check(scenario.n_robots)
+    except ScenarioError as exc:
+        raise CliError(str(exc)) from exc
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -61,17 +105,78 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         raise CliError(str(exc)) from exc
 
 
+def read_run_info(path: str) -> dict[str, Any]:
+    """The JSON object of ``--run-info``; one-line ``CliError`` when it is not one."""
+    try:
+        info = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CliError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CliError(f"{path}: not a JSON document: {exc}") from exc
+    if not isinstance(info, dict):
+        raise CliError(f"{path}: the run info must be a JSON object")
+    return info
+
+
+def wait_for_nodes(
+    transport: ZenohTransport, keys: Keys, robots: int, timeout_s: float, stop: threading.Event
+) -> None:
+    """Block until every robot's ``state`` queryable is served (its node subscribed first)."""
+    deadline = time.monotonic() + timeout_s
+    for robot in range(robots):
+        key = keys.robot(robot, "state")
+        while not stop.is_set() and not transport.wait_for_queryables(key, 1.0):
+            if time.monotonic() > deadline:
+                raise CliError(f"robot {robot}'s node did not come up within {timeout_s:.0f} s")
+
+
+def publish_run_info(
+    transport: ZenohTransport,
+    keys: Keys,
+    info: dict[str, Any],
+    scenario: Scenario,
+    args: argparse.Namespace,
+) -> None:
+    """Publish the run metadata, completed from our own flags, once someone listens."""
+    run = {
+        "type": "run",
+        "v": 1,
+        "swarm": keys.swarm,
+        "robots": scenario.n_robots,
+        "duration_s": None if args.forever else scenario.duration_s,
+        "seed": scenario.seed if args.seed is None else args.seed,
+        "speed": args.speed,
+        **info,
+        "wall_start": time.time(),
+    }
+    key = keys.swarm_topic("run")
+    if not transport.wait_for_subscribers(key, 15.0):
+        logging.getLogger("bftslam.simulator").warning("nobody records the run metadata")
+    transport.publish(key, json.dumps(run).encode())
+
+
 def run(args: argparse.Namespace) -> int:
     """Handler of ``simulate``."""
     logging.basicConfig(level=logging.WARNING, format="simulator: %(message)s")
     if args.speed < 0:
         raise CliError("--speed must be >= 0")
+    if args.seed is not None and args.seed < 0:
+        raise CliError("--seed must be >= 0")
+    if args.wait_for_nodes is not None and args.wait_for_nodes <= 0:
+        raise CliError("--wait-for-nodes must be > 0")
     scenario = scenario_from_args(args)
+    faults = faults_from_args(args, scenario)
+    info = read_run_info(args.run_info) if args.run_info is not None else None
     keys = Keys(args.swarm)
+    end = float("inf") if args.forever else scenario.duration_s
     with stop_on_signals() as stop, open_transport(args) as transport:
-        sim = Simulation(scenario, seed=args.seed)
+        if args.wait_for_nodes is not None:
+            wait_for_nodes(transport, keys, scenario.n_robots, args.wait_for_nodes, stop)
+        if info is not None:
+            publish_run_info(transport, keys, info, scenario, args)
+        sim = Simulation(scenario, seed=args.seed, faults=faults, link_loss=True)
         start = time.monotonic()
-        while sim.t < scenario.duration_s and not stop.is_set():
+        while sim.t < end and not stop.is_set():
             if args.speed > 0:
                 lag = start + sim.t / args.speed - time.monotonic()
                 if lag > 0 and stop.wait(lag):

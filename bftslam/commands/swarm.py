@@ -53,6 +53,13 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--scenario", default=d.scenario, help="scenario file or shipped name")
     p.add_argument(
+        "--faults",
+        default=None,
+        metavar="FILE",
+        help="[[fault]] TOML: kill, restart, partition, heal, drop (simulator.faults; "
+        "default: the scenario's own [[fault]] array)",
+    )
+    p.add_argument(
         "--signer-limit",
         type=int,
         default=None,
@@ -92,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         signer_limit=args.signer_limit,
         pgo_interval=args.pgo_interval,
         no_proximity_filter=args.no_proximity_filter,
+        faults=args.faults,
         dashboard_port=None if args.no_dashboard else args.port,
     )
     summary = run_swarm(opts)

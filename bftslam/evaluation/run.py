@@ -11,6 +11,10 @@ Inputs read from the recording (``bftslam.recorder.read_run``), ``<p>`` = ``bfts
 - ``<p>/robot/<node>/estimate``: the node's last optimised map.
 - ``<p>/robot/<id>/status``: the evaluated node's last status with ``"full": true`` (loop
   closures, reputation, balances) and every node's last status (chain agreement, counters).
+- faults: when the run metadata has ``faults`` (``{"schedule": [...], "injected": [...]}``, from
+  ``bftslam swarm``), every status (heads, validated loop closures) and every
+  ``<p>/robot/<id>/block`` feed a ``FaultTimeline`` and the summary gets its ``faults`` section
+  (``bftslam.evaluation.faults``); an in-process run sets ``RunData.fault_report`` itself.
 
 ``evaluate`` computes the summary (APE with ONE joint SE(2) Umeyama alignment over every robot
 of the node's map, ``bftslam.evaluation.ape``); ``write_outputs`` writes ``summary.json``, TUM
@@ -25,7 +29,7 @@ import re
 import statistics
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +37,7 @@ from mcap.exceptions import McapError
 
 from bftslam.evaluation.ape import ApeResult, align_poses, ape
 from bftslam.evaluation.export import write_g2o, write_json, write_tum
+from bftslam.evaluation.faults import FaultTimeline
 from bftslam.recorder import read_run
 from contracts.se2 import Pose2, wrap_angle
 from node import messages
@@ -78,6 +83,8 @@ class RunData:
     first_log_ns: int | None = None
     last_log_ns: int | None = None
     skipped: Counter[str] = field(default_factory=Counter)
+    timeline: FaultTimeline = field(default_factory=lambda: FaultTimeline(lag_blocks=1))
+    fault_report: dict[str, Any] | None = None
 
     def topic(self, name: str, robot: int | None = None) -> str:
         """The key of ``name`` (of ``robot``) in this recording's swarm, for messages."""
@@ -145,6 +152,61 @@ def ingest(data: RunData, topic: str, log_ns: int, record: dict[str, Any]) -> No
         data.last_status[robot] = record
         if record.get("full") is True:
             data.full_status[robot] = record
+        _ingest_fault_status(data.timeline, robot, record)
+    elif name == "block" and robot is not None:
+        _ingest_fault_block(data.timeline, record)
+
+
+def _ingest_fault_status(timeline: FaultTimeline, robot: int, status: Mapping[str, Any]) -> None:
+    """A status's head (and validated loop closures, when full) for the faults section."""
+    t, head = status.get("t"), status.get("head")
+    if not isinstance(t, int | float) or isinstance(t, bool) or not isinstance(head, Mapping):
+        return
+    counters = status.get("counters")
+    counters = counters if isinstance(counters, Mapping) else {}
+    reorgs, depth = counters.get("reorgs", 0), counters.get("reorg_depth_max", 0)
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (reorgs, depth)):
+        return
+    hash_, height, root = head.get("hash"), head.get("height"), status.get("state_root")
+    if isinstance(hash_, str) and isinstance(height, int) and isinstance(root, str):
+        timeline.head(float(t), robot, hash_, height, root, reorgs, depth)
+    entries = status.get("loop_closures")
+    if status.get("full") is True and isinstance(entries, list):
+        keys = [
+            key
+            for e in entries
+            if isinstance(e, Mapping)
+            and e.get("status") == "validated"
+            and (key := _lc_key(e)) is not None
+        ]
+        timeline.validated(float(t), robot, keys, reorgs)
+
+
+def _lc_key(entry: Mapping[str, Any]) -> LoopClosureKey | None:
+    """``(scene, sender, sender_keyframe, receiver, receiver_keyframe)`` of a status entry."""
+    scene = entry.get("scene")
+    ids: list[int] = []
+    for k in ("sender", "sender_keyframe", "receiver", "receiver_keyframe"):
+        v = entry.get(k)
+        if not isinstance(v, int) or isinstance(v, bool):
+            return None
+        ids.append(v)
+    if not isinstance(scene, str):
+        return None
+    return (scene, ids[0], ids[1], ids[2], ids[3])
+
+
+def _ingest_fault_block(timeline: FaultTimeline, block: Mapping[str, Any]) -> None:
+    hash_, parent, height = block.get("hash"), block.get("parent_hash"), block.get("height")
+    txs = block.get("transactions")
+    if not (isinstance(hash_, str) and isinstance(parent, str) and isinstance(height, int)):
+        return
+    tx_ids = [
+        tx["tx_id"]
+        for tx in (txs if isinstance(txs, list) else [])
+        if isinstance(tx, Mapping) and isinstance(tx.get("tx_id"), str)
+    ]
+    timeline.block(hash_, parent, height, tx_ids)
 
 
 def _ingest_message(data: RunData, record: dict[str, Any], topic: str) -> None:
@@ -407,6 +469,7 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
     duration = run.get("duration_s")
     duration_s = float(duration) if isinstance(duration, int | float) else None
     wall_s = _wall_s(data, run)
+    faults = data.fault_report if data.fault_report is not None else _faults(data, run, byzantine)
     summary: dict[str, Any] = {
         "swarm": data.swarm,
         "mode": run.get("mode"),
@@ -442,6 +505,8 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
             "skipped": dict(sorted(data.skipped.items())),
         },
     }
+    if faults is not None:
+        summary["faults"] = faults
     return RunEvaluation(
         node=node,
         summary=summary,
@@ -450,6 +515,25 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
         estimate=estimate,
         loop_closures=_estimate_loop_closures(data, estimate_msg, est_topic),
     )
+
+
+def _faults(data: RunData, run: Mapping[str, Any], byzantine: set[int]) -> dict[str, Any] | None:
+    """The ``faults`` section of a recorded run whose metadata lists its faults."""
+    meta = run.get("faults")
+    if not isinstance(meta, Mapping):
+        return None
+    schedule, injected = meta.get("schedule"), meta.get("injected")
+    robots = run.get("robots")
+    if not isinstance(robots, int) or isinstance(robots, bool):
+        robots = max(data.robots_seen, default=-1) + 1
+    timeline = replace(
+        data.timeline,
+        injected=[dict(e) for e in injected if isinstance(e, Mapping)]
+        if isinstance(injected, list)
+        else [],
+    )
+    honest = set(range(robots)) - byzantine
+    return timeline.report(honest, list(schedule) if isinstance(schedule, list) else [])
 
 
 # -- outputs ---------------------------------------------------------------------------------

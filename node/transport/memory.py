@@ -6,16 +6,27 @@ back to the requester like publications. Nothing here reads a clock or starts a 
 seeded in-process run is bit-reproducible.
 
 Key expressions follow Zenoh: ``*`` matches one chunk, ``**`` any number of chunks.
+
+Faults: an endpoint may belong to a robot (``endpoint(robot)``). A ``link`` policy, when set, is
+asked for every delivery between two different robots' endpoints (publications, queries and
+their replies; never the simulator's, a recorder's or a tap's): it drops the delivery or holds
+it for a delay in simulated seconds, released by ``advance(t)`` (the driver's clock). A closed
+endpoint (a killed node) receives nothing more.
 """
 
 from __future__ import annotations
 
+import heapq
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache, partial
 
 from node.transport.base import QueryHandler, ReplyHandler, SampleHandler
+
+LinkPolicy = Callable[[int, int, str], float | None]
+"""``(source robot, destination robot, key) -> delay``: ``None`` drops the delivery, ``0.0``
+delivers it now, ``d > 0`` holds it until the bus clock reaches ``now + d`` (simulated s)."""
 
 
 @lru_cache(maxsize=4096)
@@ -54,50 +65,115 @@ class _MemoryQuery:
 class MemoryBus:
     """The shared medium. ``endpoint()`` gives each participant its own ``Transport``."""
 
-    def __init__(self, drop: Callable[[str, bytes], bool] | None = None) -> None:
-        self._subscribers: list[tuple[str, SampleHandler]] = []
-        self._queryables: list[tuple[str, QueryHandler]] = []
+    def __init__(
+        self,
+        drop: Callable[[str, bytes], bool] | None = None,
+        link: LinkPolicy | None = None,
+    ) -> None:
+        self._subscribers: list[tuple[str, SampleHandler, MemoryTransport]] = []
+        self._queryables: list[tuple[str, QueryHandler, MemoryTransport]] = []
         self._queue: deque[Callable[[], None]] = deque()
         self._drop = drop
+        self.link = link
+        self.now = 0.0
         self.delivered = 0
-        self._routes: dict[str, list[SampleHandler]] = {}
+        self.faulted = 0
+        """Deliveries the link policy dropped."""
+        self._held: list[tuple[float, int, MemoryTransport | None, Callable[[], None]]] = []
+        self._held_seq = 0
+        self._routes: dict[str, list[tuple[SampleHandler, MemoryTransport]]] = {}
 
-    def endpoint(self) -> MemoryTransport:
-        """A new participant."""
-        return MemoryTransport(self)
+    def endpoint(self, robot: int | None = None) -> MemoryTransport:
+        """A new participant (``robot``: the node it carries, for the link policy)."""
+        return MemoryTransport(self, robot)
 
-    def _publish(self, key: str, payload: bytes) -> None:
+    def _publish(self, source: MemoryTransport, key: str, payload: bytes) -> None:
         if self._drop is not None and self._drop(key, payload):
             return
-        handlers = self._routes.get(key)
-        if handlers is None:
-            handlers = [h for expr, h in self._subscribers if key_matches(expr, key)]
-            self._routes[key] = handlers
-        for handler in handlers:
-            self._queue.append(partial(handler, key, payload))
+        routes = self._routes.get(key)
+        if routes is None:
+            routes = [(h, ep) for expr, h, ep in self._subscribers if key_matches(expr, key)]
+            self._routes[key] = routes
+        if self.link is None or source.robot is None:
+            for handler, _ in routes:
+                self._queue.append(partial(handler, key, payload))
+            return
+        for handler, ep in routes:
+            self._send(self._delay(source, ep, key), ep, partial(handler, key, payload))
+
+    def _delay(self, source: MemoryTransport, dest: MemoryTransport, key: str) -> float | None:
+        """The link policy's verdict for one delivery (0 between non-robot endpoints)."""
+        if self.link is None or source.robot is None or dest.robot is None:
+            return 0.0
+        if source.robot == dest.robot:
+            return 0.0
+        return self.link(source.robot, dest.robot, key)
+
+    def _send(
+        self, delay: float | None, dest: MemoryTransport | None, item: Callable[[], None]
+    ) -> None:
+        if delay is None:
+            self.faulted += 1
+        elif delay <= 0:
+            self._queue.append(item)
+        else:
+            self._held_seq += 1
+            heapq.heappush(self._held, (self.now + delay, self._held_seq, dest, item))
 
     def _request(
         self,
+        source: MemoryTransport,
         key: str,
         payload: bytes,
         on_reply: ReplyHandler,
         on_done: Callable[[], None] | None,
     ) -> None:
-        def run() -> None:
-            for expr, handler in self._queryables:
-                if key_matches(expr, key):
-                    query = _MemoryQuery(key, payload)
-                    handler(query)
-                    for reply in query.replies:
-                        self._queue.append(partial(on_reply, key, reply))
+        targets = [(h, ep) for expr, h, ep in self._queryables if key_matches(expr, key)]
+        remaining = [len(targets)]
+
+        def answered(back: float | None, replies: list[bytes]) -> None:
+            for reply in replies:
+                self._send(back, source, partial(on_reply, key, reply))
+            remaining[0] -= 1
+            if remaining[0] == 0 and on_done is not None:
+                self._send(back or 0.0, source, on_done)  # like a timeout when replies are lost
+
+        def ask(handler: QueryHandler, target: MemoryTransport) -> None:
+            if target.closed:
+                answered(None, [])
+                return
+            query = _MemoryQuery(key, payload)
+            handler(query)
+            answered(self._delay(target, source, key), query.replies)
+
+        if not targets:
             if on_done is not None:
                 self._queue.append(on_done)
+            return
+        for handler, target in targets:
+            there = self._delay(source, target, key)
+            if there is None:
+                self.faulted += 1
+                answered(None, [])
+            else:
+                self._send(there, None, partial(ask, handler, target))
 
-        self._queue.append(run)
+    def advance(self, t: float) -> None:
+        """Set the bus clock to ``t`` (simulated s); queue the held deliveries now due."""
+        self.now = max(self.now, t)
+        held = self._held
+        while held and held[0][0] <= self.now + 1e-9:
+            _, _, dest, item = heapq.heappop(held)
+            if dest is None or not dest.closed:
+                self._queue.append(item)
 
     def pending(self) -> int:
-        """Deliveries waiting."""
+        """Deliveries waiting (not counting those held for a delay)."""
         return len(self._queue)
+
+    def held(self) -> int:
+        """Deliveries held for a delay."""
+        return len(self._held)
 
     def deliver(self, limit: int = 1_000_000) -> int:
         """Run queued deliveries (including those they cause) until none is left."""
@@ -112,21 +188,24 @@ class MemoryBus:
 class MemoryTransport:
     """One participant's view of a ``MemoryBus`` (implements ``node.transport.base.Transport``)."""
 
-    def __init__(self, bus: MemoryBus) -> None:
+    def __init__(self, bus: MemoryBus, robot: int | None = None) -> None:
         self._bus = bus
+        self.robot = robot
+        self.closed = False
 
     def publish(self, key: str, payload: bytes) -> None:
         """Queue ``payload`` for every subscriber matching ``key``."""
-        self._bus._publish(key, payload)
+        if not self.closed:
+            self._bus._publish(self, key, payload)
 
     def subscribe(self, key_expr: str, on_sample: SampleHandler) -> None:
         """Register ``on_sample`` for ``key_expr``."""
-        self._bus._subscribers.append((key_expr, on_sample))
+        self._bus._subscribers.append((key_expr, on_sample, self))
         self._bus._routes.clear()
 
     def serve(self, key_expr: str, on_query: QueryHandler) -> None:
         """Register a queryable."""
-        self._bus._queryables.append((key_expr, on_query))
+        self._bus._queryables.append((key_expr, on_query, self))
 
     def request(
         self,
@@ -137,7 +216,16 @@ class MemoryTransport:
         timeout_s: float = 5.0,
     ) -> None:
         """Queue a query; replies and ``on_done`` are delivered through the bus."""
-        self._bus._request(key, payload, on_reply, on_done)
+        if not self.closed:
+            self._bus._request(self, key, payload, on_reply, on_done)
 
     def close(self) -> None:
-        """Nothing to release."""
+        """Leave the bus: our subscriptions and queryables go, held deliveries to us are dropped.
+
+        Deliveries already queued still run (a driver closes endpoints between steps, when the
+        queue is empty)."""
+        bus = self._bus
+        bus._subscribers = [s for s in bus._subscribers if s[2] is not self]
+        bus._queryables = [q for q in bus._queryables if q[2] is not self]
+        bus._routes.clear()
+        self.closed = True

@@ -1,0 +1,117 @@
+"""Faults on real processes: `bftslam swarm --faults` SIGKILLs a node process, restarts it from
+its data directory, partitions the swarm through the simulator's proximity graph and heals it.
+Real Zenoh on loopback (explicit endpoints, no multicast scouting, as the launcher does)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from node.genesis import load_genesis
+from node.store import BlockStore
+
+pytestmark = pytest.mark.integration
+
+# Everyone in radio range; the thesis's first four starting poses.
+SCENARIO = """
+name = "dense-faults"
+n_robots = 4
+comm_range = 100.0
+initial_poses = [[-7.0, 3.0, 0.0], [-2.0, 7.0, -1.5708], [6.0, 7.0, 3.1416], [10.5, 3.5, -1.5708]]
+"""
+FAULTS = """
+[[fault]]
+t = 40.0
+action = "kill"
+robots = [2]
+
+[[fault]]
+t = 80.0
+action = "restart"
+robots = [2]
+
+[[fault]]
+t = 130.0
+action = "partition"
+groups = [[0, 1], [2, 3]]
+
+[[fault]]
+t = 160.0
+action = "heal"
+"""
+
+
+@pytest.fixture(scope="module")
+def faulted_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("faults")
+    (tmp / "dense.toml").write_text(SCENARIO)
+    (tmp / "faults.toml").write_text(FAULTS)
+    out = tmp / "run"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bftslam",
+            "swarm",
+            "--robots",
+            "4",
+            "--byzantine",
+            "0",
+            "--duration",
+            "200",
+            "--speed",
+            "10",
+            "--seed",
+            "2",
+            "--pgo-interval",
+            "1000",
+            "--scenario",
+            str(tmp / "dense.toml"),
+            "--faults",
+            str(tmp / "faults.toml"),
+            "--out",
+            str(out),
+            "--no-dashboard",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out, json.loads(proc.stdout)
+
+
+def test_a_sigkilled_node_restarts_from_its_store_without_losing_a_block(faulted_run):
+    out, summary = faulted_run
+    faults = summary["faults"]
+    kill, restart = faults["injected"][0], faults["injected"][1]
+    assert kill["action"] == "kill" and kill["t"] >= 40.0
+    assert restart["action"] == "restart" and restart["persisted_blocks_lost"] == {"2": 0}
+    (entry,) = faults["restarts"]
+    assert entry["persisted_blocks"] >= 4 and entry["persisted_blocks_lost"] == 0
+    assert entry["caught_up_t"] is not None and entry["catch_up_s"] < 60.0
+    starts = [
+        line
+        for line in (out / "logs" / "node2.log").read_text().splitlines()
+        if line.startswith("node 2: ledger")
+    ]
+    assert len(starts) == 2 and "at height 0" not in starts[1]
+
+
+def test_the_swarm_reconverges_after_the_partition_heals(faulted_run):
+    out, summary = faulted_run
+    faults = summary["faults"]
+    assert faults["heals"][0]["converged_t"] is not None
+    assert faults["converged"] and faults["state_roots_agree"]
+    assert summary["chain"]["heads_agree"] and summary["chain"]["state_roots_agree"]
+    assert faults["loop_closures"]["dropped_without_reorg"] == 0
+    genesis = load_genesis(out / "genesis.json")
+    heads = set()
+    for robot in range(4):
+        with BlockStore(out / f"node{robot}" / "ledger.sqlite", genesis) as store:
+            verdict = store.verify()
+        assert verdict.fault is None
+        heads.add((verdict.ledger.head.hash, verdict.ledger.state.state_root()))
+    assert len(heads) == 1
