@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install lint test bench swarm clean
+.PHONY: install lint test bench swarm compose-test clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (bftslam needs Python 3.11)"; exit 2; }
@@ -28,6 +28,10 @@ bench: $(STAMP)
 
 swarm: $(STAMP)
 	$(BIN)/bftslam swarm
+
+# The compose swarm end to end (needs a Docker Engine with Compose; see docs/deploy.md).
+compose-test: $(STAMP)
+	PYTHON_BIN=$(BIN)/python deploy/compose-test.sh
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache build *.egg-info

@@ -1,0 +1,105 @@
+"""``bftslam simulate`` as a compose service: --wait-for-nodes, --run-info and --forever."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from node.keys import Keys
+from node.messages import decode_message
+from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+
+pytestmark = pytest.mark.integration
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def client(endpoint: str) -> ZenohTransport:
+    deadline = time.monotonic() + 15
+    while True:
+        try:
+            return ZenohTransport(ZenohSettings(mode="client", connect=(endpoint,)))
+        except TransportError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+
+
+def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    keys = Keys("svc")
+    info = tmp_path / "run.json"
+    info.write_text(json.dumps({"byzantine": [6, 7], "attack": "constant:9", "mode": "secured"}))
+    router = subprocess.Popen([sys.executable, "-m", "bftslam", "router", "--listen", endpoint])
+    sim = None
+    try:
+        watcher = client(endpoint)
+        clock: list[float] = []
+        runs: list[dict] = []
+        clocked = threading.Event()
+
+        def on_clock(key: str, payload: bytes) -> None:
+            clock.append(decode_message(payload).t)
+            clocked.set()
+
+        watcher.subscribe(keys.swarm_topic("clock"), on_clock)
+        watcher.subscribe(keys.swarm_topic("run"), lambda k, p: runs.append(json.loads(p)))
+        sim = subprocess.Popen(
+            [
+                sys.executable, "-m", "bftslam", "simulate", "--swarm", "svc",
+                "--duration", "2", "--speed", "50", "--forever", "--wait-for-nodes", "60",
+                "--run-info", str(info), "--zenoh-mode", "client", "--connect", endpoint,
+            ],
+            stderr=subprocess.PIPE,
+        )  # fmt: skip
+        time.sleep(3.0)
+        assert sim.poll() is None and not clock, "the simulator started before the nodes"
+        # Stand-in nodes: the state queryables of robots 0..7.
+        nodes = client(endpoint)
+        for robot in range(8):
+            nodes.serve(keys.robot(robot, "state"), lambda query: query.finish())
+        assert clocked.wait(20), "no clock after every node came up"
+        deadline = time.monotonic() + 20
+        while max(clock) <= 4.0 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert max(clock) > 4.0  # twice the scenario's duration: --forever goes on
+        assert sim.poll() is None
+        sim.send_signal(signal.SIGTERM)
+        assert sim.wait(20) == 0
+        nodes.close()
+        watcher.close()
+    finally:
+        if sim is not None and sim.poll() is None:
+            sim.kill()
+        router.terminate()
+        router.wait(20)
+    assert len(runs) == 1
+    run = runs[0]
+    assert run["type"] == "run" and run["swarm"] == "svc" and run["robots"] == 8
+    assert run["byzantine"] == [6, 7] and run["attack"] == "constant:9"
+    assert run["duration_s"] is None and run["speed"] == 50.0 and "wall_start" in run
+
+
+def test_run_info_must_be_a_json_object(tmp_path: Path) -> None:
+    bad = tmp_path / "run.json"
+    bad.write_text("[1, 2]")
+    proc = subprocess.run(
+        [sys.executable, "-m", "bftslam", "simulate", "--swarm", "svc", "--run-info", str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1].endswith("the run info must be a JSON object")
