@@ -9,7 +9,8 @@
 - ``security_levels.png``: share of validated loop closures per security level;
 - ``trajectories.png``: the observer's map with the most Byzantines, secured vs unsecured
   (seed 1, from ``runs/<id>/maps.json``), ground truth dashed;
-- ``collusion.png``: validated Byzantine loop closures per threshold and colluder count;
+- ``collusion.png`` / ``chance_triangles.png``: validated Byzantine loop closures per threshold
+  and Byzantine count (colluders; independent attackers);
 - ``scale.png``: RMSE and wall time against the number of robots.
 """
 
@@ -64,6 +65,7 @@ def write_figures(rows: Sequence[Row], out: Path) -> list[Path]:
         lambda: _security_levels(rows, folder / "security_levels.png"),
         lambda: _trajectories(byz_rows, out, folder / "trajectories.png"),
         lambda: _collusion(_ok(rows, study="collusion"), folder / "collusion.png"),
+        lambda: _collusion(_ok(rows, study="chance"), folder / "chance_triangles.png"),
         lambda: _scale(_ok(rows, study="scale"), folder / "scale.png"),
     ):
         path = make()
@@ -328,7 +330,7 @@ def _collusion(rows: Sequence[Row], path: Path) -> Path | None:
             for t in thresholds
         ]
         xs = [i + (j - (len(counts) - 1) / 2) * width for i in range(len(thresholds))]
-        ax.bar(xs, values, width * 0.95, label=f"{c} colluders")
+        ax.bar(xs, values, width * 0.95, label=f"{c} Byzantine")
     ax.set_xticks(range(len(thresholds)), [str(t) for t in thresholds])
     ax.set_xlabel("security threshold")
     ax.set_ylabel("validated Byzantine loop closures")

@@ -75,6 +75,8 @@ def write_report(suite: Suite, result: SuiteResult, figures: Sequence[Path], out
         f"{seeds[0] if seeds else '–'}..{seeds[-1] if seeds else '–'}, "
         f"{len(result.failures)} failed, "
         f"{result.wall_s:.0f} s wall in all",
+        f"- CPU: {_suite_cpu(rows):.0f} s over all runs (the floor of the wall time on "
+        f"N cores is that / N)",
         "- initial artificial loop closures (honest robot -> robot 0): "
         + ("used" if ilc == [True] else "not used" if ilc == [False] else "mixed"),
         "- every map is robot 0's (always honest); RMSE is the APE over the honest robots it "
@@ -94,7 +96,15 @@ def write_report(suite: Suite, result: SuiteResult, figures: Sequence[Path], out
         lines += _levels_section(levels)
     collusion = [r for r in rows if r.get("study") == "collusion"]
     if collusion:
-        lines += _collusion_section(collusion)
+        lines += _collusion_section(collusion, "Collusion (colluders close triangles together)")
+    chance = [r for r in rows if r.get("study") == "chance"]
+    if chance:
+        lines += _collusion_section(
+            chance, "Chance triangles (independent attackers whose offsets cancel)"
+        )
+    attacks = [r for r in rows if r.get("study") == "attacks"]
+    if attacks:
+        lines += _attacks_section(attacks)
     scale = [r for r in rows if r.get("study") == "scale"]
     if scale:
         lines += _scale_section(scale)
@@ -105,6 +115,12 @@ def write_report(suite: Suite, result: SuiteResult, figures: Sequence[Path], out
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _suite_cpu(rows: Sequence[Row]) -> float:
+    """CPU seconds of every run (each run's rows repeat its CPU time once per mode)."""
+    per_run = {_run_key(r): float(r.get("cpu_s") or 0.0) for r in rows}
+    return sum(per_run.values())
 
 
 def _run_key(r: Row) -> tuple[Any, ...]:
@@ -266,20 +282,57 @@ def _levels_section(rows: Sequence[Row]) -> list[str]:
     return lines + _table(["security level", "validated loop closures", "share"], body)
 
 
-def _collusion_section(rows: Sequence[Row]) -> list[str]:
-    lines = ["## Collusion (secured unless noted)", ""]
+def _attacks_section(rows: Sequence[Row]) -> list[str]:
+    lines = ["## Every attack (secured vs unsecured)", ""]
+    body = []
+    for attack in sorted({r["attack"] for r in rows}):
+        c = sorted({int(r["byzantine"]) for r in rows if r["attack"] == attack})[0]
+        where = {"attack": attack, "byzantine": c}
+        bv = _values(rows, "byzantine_validated", mode="secured", **where)
+        bh = _values(rows, "byzantine_validated_harmful", mode="secured", **where)
+        agree = _values(rows, "heads_agree", mode="secured", **where)
+        body.append(
+            [
+                f"`{attack}`",
+                str(c),
+                _mean_std(_values(rows, "rmse", mode="secured", **where)),
+                _mean_std(_values(rows, "rmse", mode="unsecured", **where)),
+                _fmt(_mean(_values(rows, "coverage", mode="secured", **where)), ".1%"),
+                _fmt(_mean(_values(rows, "validated", mode="secured", **where)), ".0f"),
+                f"{int(sum(bv))} ({int(sum(bh))})" if bv else "–",
+                f"{sum(agree):.0f}/{len(agree)}" if agree else "–",
+            ]
+        )
+    return lines + _table(
+        [
+            "attack",
+            "Byzantine",
+            "RMSE secured",
+            "RMSE unsecured",
+            "coverage",
+            "validated",
+            "Byzantine validated (harmful)",
+            "heads agree",
+        ],
+        body,
+    )
+
+
+def _collusion_section(rows: Sequence[Row], title: str) -> list[str]:
+    lines = [f"## {title}", ""]
     body = []
     for attack in sorted({r["attack"] for r in rows}):
         for c in sorted({int(r["byzantine"]) for r in rows if r["attack"] == attack}):
             for t in sorted({int(r["threshold"]) for r in rows}):
                 where = {"attack": attack, "byzantine": c, "threshold": t}
                 bv = _values(rows, "byzantine_validated", mode="secured", **where)
+                bh = _values(rows, "byzantine_validated_harmful", mode="secured", **where)
                 body.append(
                     [
                         attack,
                         str(c),
                         str(t),
-                        f"{_mean(bv):.1f}" if bv else "–",
+                        f"{_mean(bv):.1f} ({_mean(bh) or 0:.1f})" if bv else "–",
                         _mean_std(_values(rows, "rmse", mode="secured", **where)),
                         _mean_std(_values(rows, "rmse", mode="unsecured", **where)),
                         _fmt(_mean(_values(rows, "validated", mode="secured", **where)), ".0f"),
@@ -288,27 +341,34 @@ def _collusion_section(rows: Sequence[Row]) -> list[str]:
     lines += _table(
         [
             "attack",
-            "colluders",
+            "Byzantine",
             "threshold",
-            "Byzantine validated (mean)",
+            "Byzantine validated (harmful), mean",
             "RMSE secured",
             "RMSE unsecured",
             "validated",
         ],
         body,
     )
-    stopped: dict[tuple[str, int], set[int]] = {}
-    for r in rows:
-        if r["mode"] == "secured" and r.get("error") is None:
-            key = (r["attack"], int(r["byzantine"]))
-            if r["byzantine_validated"] == 0:
-                stopped.setdefault(key, set()).add(int(r["threshold"]))
-    for (attack, c), ts in sorted(stopped.items()):
-        lines.append(
-            f"- `{attack}` with {c} colluders: no Byzantine loop closure validated at "
-            f"threshold {min(ts)}"
-            + ("" if min(ts) == max(ts) else f" and above (seen: {sorted(ts)})")
-        )
+    secured = [r for r in rows if r["mode"] == "secured" and r.get("error") is None]
+    for attack in sorted({r["attack"] for r in secured}):
+        for c in sorted({int(r["byzantine"]) for r in secured if r["attack"] == attack}):
+            harmful_by_threshold = {
+                t: [
+                    r.get("byzantine_validated_harmful") or 0
+                    for r in secured
+                    if r["attack"] == attack and r["byzantine"] == c and r["threshold"] == t
+                ]
+                for t in sorted({int(r["threshold"]) for r in secured})
+            }
+            stopping = [t for t, v in harmful_by_threshold.items() if v and not any(v)]
+            verdict = (
+                f"no harmful Byzantine loop closure validated in any seed from threshold "
+                f"{stopping[0]}"
+                if stopping
+                else "not stopped by any threshold tried"
+            )
+            lines.append(f"- `{attack}`, {c} Byzantine robots: {verdict}")
     return [*lines, ""]
 
 

@@ -7,9 +7,11 @@ robots of its map (``rmse``, ``mean``, ``max``; ``rmse_all`` over every robot it
 coverage (share of honest keyframes in the map), the contract's loop-closure counts
 (``proposed``, ``validated``, ``approved_share``, ``byzantine_validated`` and
 ``byzantine_validated_multi`` — validated Byzantine loop closures whose every triangle held two
-or more Byzantine senders), the median validation latency (s), summed reputation of Byzantine
-and honest robots, whether heads and state roots agree, the wall time of the simulation and of
-the whole run (s), and ``error`` (a failed run keeps its coordinates and the one-line reason).
+or more Byzantine senders — and ``byzantine_validated_harmful`` — those whose transform is
+off the truth by more than the contract's gate), the median validation latency (s), summed
+reputation of Byzantine and honest robots, whether heads and state roots agree, the wall time
+of the simulation and of the whole run and its CPU time (s), and ``error`` (a failed run keeps
+its coordinates and the one-line reason).
 ``results.json`` also holds ``security_levels`` (validated loop closures per level) per row.
 """
 
@@ -43,6 +45,7 @@ COLUMNS = (
     "approved_share",
     "byzantine_validated",
     "byzantine_validated_multi",
+    "byzantine_validated_harmful",
     "latency_median",
     "byzantine_reputation",
     "honest_reputation",
@@ -50,6 +53,7 @@ COLUMNS = (
     "state_roots_agree",
     "sim_wall_s",
     "wall_s",
+    "cpu_s",
     "error",
 )
 
@@ -70,7 +74,12 @@ def coordinates(spec: RunSpec, mode: str) -> dict[str, Any]:
 
 
 def row_of(
-    spec: RunSpec, mode: str, summary: Mapping[str, Any], sim_wall_s: float, wall_s: float
+    spec: RunSpec,
+    mode: str,
+    summary: Mapping[str, Any],
+    sim_wall_s: float,
+    wall_s: float,
+    cpu_s: float = 0.0,
 ) -> dict[str, Any]:
     """One result row from a mode's evaluation summary."""
     honest_ape = summary.get("ape_honest") or {}
@@ -90,6 +99,7 @@ def row_of(
         "approved_share": lcs.get("approved_share"),
         "byzantine_validated": lcs.get("byzantine_validated"),
         "byzantine_validated_multi": lcs.get("byzantine_validated_multi"),
+        "byzantine_validated_harmful": lcs.get("byzantine_validated_harmful"),
         "latency_median": (lcs.get("latency_s") or {}).get("median"),
         "byzantine_reputation": sum(v for r, v in reputation.items() if r in byzantine),
         "honest_reputation": sum(v for r, v in reputation.items() if r not in byzantine),
@@ -97,6 +107,7 @@ def row_of(
         "state_roots_agree": chain.get("state_roots_agree"),
         "sim_wall_s": round(sim_wall_s, 3),
         "wall_s": round(wall_s, 3),
+        "cpu_s": round(cpu_s, 3),
         "error": None,
         "security_levels": dict(summary.get("security_levels") or {}),
     }

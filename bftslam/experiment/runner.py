@@ -96,7 +96,7 @@ def run_suite(
         else:
             write_run(outcome, out)
             rows_by_spec[index] = [
-                row_of(spec, mode, summary, outcome.sim_wall_s, outcome.wall_s)
+                row_of(spec, mode, summary, outcome.sim_wall_s, outcome.wall_s, outcome.cpu_s)
                 for mode, summary in outcome.summaries.items()
             ]
         if after_run is not None:

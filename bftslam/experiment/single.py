@@ -11,12 +11,15 @@ PGO off (only the end-of-run map is scored), then for each mode of ``spec.modes`
 
 and scores it with ``bftslam.evaluation.run.evaluate`` (the evaluation of recorded swarms): one
 joint SE(2) alignment, coverage, loop-closure statistics, reputation. The result holds one
-``summary`` per mode, with no wall-clock values, so a seed reproduces it bit for bit.
+``summary`` per mode, with no wall-clock values, so a seed reproduces it bit for bit. With
+``spec.faults`` every summary carries the run's ``faults`` section
+(``bftslam.evaluation.faults``).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -24,7 +27,7 @@ from typing import Any
 from bftslam.evaluation.run import RunData, RunEvaluation, evaluate, ingest
 from bftslam.experiment.suite import RunSpec
 from bftslam.inprocess import InProcessResult, SwarmSpec, run_in_process
-from contracts import ContractParams
+from contracts import ContractParams, Status
 from contracts.se2 import se2_between, se2_compose
 from node.mapping.pose_graph import LoopClosureEdge
 from node.runtime import Mode, NodeRuntime
@@ -40,7 +43,8 @@ _WALL_KEYS = ("wall_s", "realtime_factor")
 @dataclass(frozen=True)
 class RunOutcome:
     """``summaries[mode]`` (evaluation summary, deterministic), ``maps[mode]`` (observer's poses
-    ``robot -> [[kf, x, y, theta], ...]``), ground truth in the same shape, and timings."""
+    ``robot -> [[kf, x, y, theta], ...]``), ground truth in the same shape, and timings (wall
+    seconds of the simulation and of the whole run, CPU seconds of the whole run)."""
 
     spec: RunSpec
     summaries: dict[str, dict[str, Any]]
@@ -48,6 +52,7 @@ class RunOutcome:
     ground_truth: dict[str, list[list[float]]]
     sim_wall_s: float
     wall_s: float
+    cpu_s: float = 0.0
 
 
 def swarm_spec(spec: RunSpec) -> SwarmSpec:
@@ -64,6 +69,7 @@ def swarm_spec(spec: RunSpec) -> SwarmSpec:
         swarm=f"exp{spec.seed}",
         node_overrides=overrides,
         contract=ContractParams(security_threshold=spec.security_threshold),
+        faults=spec.faults,
     )
 
 
@@ -83,7 +89,7 @@ def initial_loop_closures(spec: RunSpec) -> tuple[LoopClosureEdge, ...]:
 
 def run_one(spec: RunSpec) -> RunOutcome:
     """Run ``spec`` and evaluate it in each of its modes."""
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     data = RunData(path=_virtual_path(spec))
 
     def tap(key: str, payload: bytes, t: float) -> None:
@@ -101,22 +107,61 @@ def run_one(spec: RunSpec) -> RunOutcome:
         "duration_s": spec.duration_s,
         "seed": spec.seed,
     }
+    data.fault_report = result.faults
     data.full_status[OBSERVER] = observer.status_json(full=True)
     data.last_status = {r: n.status_json(full=False) for r, n in sorted(result.nodes.items())}
     summaries: dict[str, dict[str, Any]] = {}
     maps: dict[str, dict[str, list[list[float]]]] = {}
+    harmful = harmful_byzantine_closures(observer, result, set(spec.byzantine_ids))
     for mode in spec.modes:
         document = _estimate(mode, observer, result)
         data.estimates[OBSERVER] = document
         data.run["mode"] = mode
         evaluation = evaluate(data, OBSERVER)
         summaries[mode] = _deterministic(evaluation)
+        summaries[mode]["loop_closures"]["byzantine_validated_harmful"] = harmful
         maps[mode] = document["poses"]
     truth = {
         str(r): [[kf, *pose] for kf, pose in sorted(kfs.items())]
         for r, kfs in sorted(data.ground_truth.items())
     }
-    return RunOutcome(spec, summaries, maps, truth, sim_wall, time.perf_counter() - start)
+    return RunOutcome(
+        spec,
+        summaries,
+        maps,
+        truth,
+        sim_wall,
+        time.perf_counter() - start,
+        time.process_time() - cpu_start,
+    )
+
+
+def harmful_byzantine_closures(
+    observer: NodeRuntime, result: InProcessResult, byzantine: set[int]
+) -> int:
+    """Validated loop closures of Byzantine senders that are wrong: their transform differs from
+    the true ``inv(P_sender) * P_receiver`` by more than the contract's gate (translation or
+    rotation tolerance). A Byzantine closure within the gate (a random offset near zero) is
+    as good as an honest one."""
+    truth = result.simulation.keyframe_ground_truth
+    params = observer.genesis.contract_params
+    count = 0
+    for record in observer.ledger.state.contract.records:
+        p = record.proposal
+        if record.status is not Status.VALIDATED or p.sender not in byzantine:
+            continue
+        sender_pose = truth.get(p.sender, {}).get(p.sender_keyframe)
+        receiver_pose = truth.get(p.receiver, {}).get(p.receiver_keyframe)
+        if sender_pose is None or receiver_pose is None:
+            count += 1
+            continue
+        ex, ey, eth = se2_between(se2_between(sender_pose, receiver_pose), p.transform)
+        if (
+            math.hypot(ex, ey) > params.translation_tolerance
+            or abs(eth) > params.rotation_tolerance
+        ):
+            count += 1
+    return count
 
 
 def _estimate(mode: str, observer: NodeRuntime, result: InProcessResult) -> dict[str, Any]:

@@ -18,6 +18,8 @@ A suite file (``bftslam/experiment/suites/<name>.toml``, or any path) holds::
     security_threshold = [1]
     initial_loop_closures = false  # thesis option: artificial LC honest robot -> robot 0
     scenario_overrides = { comm_range = 5.0 }
+    faults = "faults/partition.toml"  # optional: a [[fault]] file relative to the suite, or
+                                      # an inline array [{t = 200.0, action = "kill", ...}]
 
 Modes share one simulation per grid point: the node runtime's ledger never depends on its
 mode, so the observer node's map is optimised once per mode at the end of the run
@@ -38,6 +40,7 @@ from typing import Any
 
 from node.attacks import AttackError, parse_attack
 from simulator.errors import ScenarioError
+from simulator.faults import FaultError, FaultSchedule, faults_from_list, load_faults
 from simulator.scenario import Scenario, load_scenario
 from simulator.tiling import tiled_scenario
 
@@ -58,6 +61,7 @@ _STUDY_KEYS = {
     "initial_loop_closures",
     "scenario_overrides",
     "seeds",
+    "faults",
 }
 _SUITE_KEYS = {"name", "description", "seeds", "study"}
 
@@ -85,6 +89,7 @@ class RunSpec:
     security_threshold: int = 1
     initial_loop_closures: bool = False
     duration_s: float = 2400.0
+    faults: FaultSchedule | None = None
 
     @property
     def run_id(self) -> str:
@@ -116,7 +121,7 @@ class RunSpec:
             "security_threshold": self.security_threshold,
             "initial_loop_closures": self.initial_loop_closures,
             "duration_s": self.duration_s,
-        }
+        } | ({"faults": self.faults.describe()} if self.faults else {})
 
 
 @dataclass(frozen=True)
@@ -134,6 +139,7 @@ class Study:
     security_threshold: tuple[int, ...] = (1,)
     initial_loop_closures: bool = False
     seeds: int | None = None
+    faults: FaultSchedule | None = None
 
     def byzantine_counts(self, robots: int) -> list[int]:
         """Byzantine counts of this study for a swarm of ``robots``."""
@@ -183,6 +189,7 @@ class Suite:
                                         security_threshold=threshold,
                                         initial_loop_closures=ilc,
                                         duration_s=study.duration_s,
+                                        faults=study.faults,
                                     )
                                 )
         return out
@@ -255,7 +262,7 @@ def _study(table: dict[str, Any], index: int, path: Path) -> Study:
     attacks = tuple(_str_list(table, "attacks", where, default=["constant:9"]))
     for spec in attacks:
         try:
-            parse_attack(spec)
+            parse_attack(spec, group=(0, 1))  # a collusion group is filled in per run
         except AttackError as exc:
             raise SuiteError(f"{where}: key 'attacks': {exc}") from None
     modes = tuple(_str_list(table, "modes", where, default=list(EVALUATED_MODES)))
@@ -267,6 +274,7 @@ def _study(table: dict[str, Any], index: int, path: Path) -> Study:
     if not isinstance(ilc, bool):
         raise SuiteError(f"{where}: key 'initial_loop_closures' must be true or false")
     seeds = table.get("seeds")
+    faults = _faults(table, path, where, robots)
     return Study(
         name=name,
         scenario=scenario,
@@ -279,7 +287,29 @@ def _study(table: dict[str, Any], index: int, path: Path) -> Study:
         security_threshold=thresholds,
         initial_loop_closures=ilc,
         seeds=None if seeds is None else _positive_int(seeds, "seeds", path),
+        faults=faults,
     )
+
+
+def _faults(
+    table: dict[str, Any], path: Path, where: str, robots: tuple[int, ...]
+) -> FaultSchedule | None:
+    """The study's fault schedule (a file relative to the suite, or an inline array)."""
+    ref = table.get("faults")
+    if ref is None:
+        return None
+    try:
+        if isinstance(ref, str):
+            schedule = load_faults(path.parent / ref)
+        elif isinstance(ref, list):
+            schedule = faults_from_list(ref, f"{where} faults")
+        else:
+            raise SuiteError(f"{where}: key 'faults' must be a file path or an array of tables")
+        for n in robots:
+            schedule.check(n)
+    except FaultError as exc:
+        raise SuiteError(f"{where}: key 'faults': {exc}") from None
+    return schedule
 
 
 def _scenario(table: dict[str, Any], path: Path, where: str) -> Scenario:
