@@ -35,7 +35,7 @@ from contracts import LoopClosureProposal, Status
 from node import crypto
 from node.attacks import Attack, AttackContext, BlockPlan, Injection
 from node.block import Block
-from node.errors import DecodeError, NodeError
+from node.errors import DecodeError, NodeError, StoreCorrupted
 from node.genesis import Genesis
 from node.keys import Keys
 from node.ledger import INVALID, KNOWN, ORPHAN, Ledger
@@ -195,6 +195,7 @@ class NodeRuntime:
         if store is not None:
             for tx in store.load_mempool():
                 self.ledger.add_transaction(tx)
+            self._restore_own_odometry(store)
         for tx in self.ledger.mempool_transactions():
             if tx.sender == self.robot:
                 self._nonce = max(self._nonce, tx.nonce + 1)
@@ -403,11 +404,44 @@ class NodeRuntime:
         if msg.keyframe == 0:
             return
         entry: OdometryEntry = (msg.odometry, msg.covariance)
-        self._own.entries[msg.keyframe] = entry
         try:
             self.pose_graph.add_keyframe(self.robot, msg.keyframe, msg.odometry, msg.covariance)
         except ValueError as exc:
             self._drop("sensor:bad_keyframe", str(exc))
+            return
+        self._own.entries[msg.keyframe] = entry
+        if self._store is not None:
+            # Our own odometry exists nowhere else: persist it before anything is built on it.
+            self._store.put_odometry(msg.keyframe, msg.odometry, msg.covariance)
+
+    def _restore_own_odometry(self, store: BlockStore) -> None:
+        """Reload our own signed chunks and keyframes after a restart.
+
+        Other robots' chunks are not stored: neighbours relay them again when our head
+        announcements show we lack them. A stored chunk that fails its signature means the
+        store was tampered with: ``StoreCorrupted``.
+        """
+        own = self._own
+        key = self.genesis.public_key(self.robot)
+        for data in store.load_chunks():
+            try:
+                chunk = PoseGraphChunk.decode(data)
+            except DecodeError as exc:
+                raise StoreCorrupted(f"{store.path}: undecodable pose-graph chunk: {exc}") from exc
+            if chunk.owner != self.robot or key is None or not chunk.verify(key):
+                raise StoreCorrupted(f"{store.path}: pose-graph chunk not signed by this robot")
+            self._chunks.setdefault(self.robot, {})[chunk.first_keyframe] = chunk
+            for offset, entry in enumerate(chunk.entries):
+                own.entries[chunk.first_keyframe + offset] = entry
+            own.signed_upto = max(own.signed_upto, chunk.first_keyframe + len(chunk.entries))
+        for keyframe, entry in store.load_odometry().items():
+            own.entries.setdefault(keyframe, entry)
+        for keyframe in sorted(own.entries):
+            odometry, covariance = own.entries[keyframe]
+            try:
+                self.pose_graph.add_keyframe(self.robot, keyframe, odometry, covariance)
+            except ValueError as exc:
+                raise StoreCorrupted(f"{store.path}: stored keyframe {keyframe}: {exc}") from exc
 
     def _on_measurement(self, msg: LoopClosureMeasurement) -> None:
         if msg.sender != self.robot:
@@ -583,6 +617,8 @@ class NodeRuntime:
                 self.genesis.genesis_hash, self.robot, start, tuple(entries)
             ).signed(self._seed)
             self._chunks.setdefault(self.robot, {})[start] = chunk
+            if self._store is not None:
+                self._store.put_chunk(self.robot, start, chunk.encode())
             self._publish("posegraph", chunk.encode())
             start = kf
         own.signed_upto = start

@@ -1,10 +1,16 @@
 """SQLite persistence of a node's blocks and mempool (stdlib ``sqlite3``, WAL, synchronous=FULL).
 
-Schema (version 1)::
+Schema (version 2)::
 
     meta(key TEXT PRIMARY KEY, value BLOB)        schema_version, genesis_hash
     blocks(hash BLOB PRIMARY KEY, height INTEGER, parent BLOB, data BLOB, checksum BLOB)
     mempool(tx_id BLOB PRIMARY KEY, data BLOB, checksum BLOB)
+    chunks(owner INTEGER, first_keyframe INTEGER, data BLOB, checksum BLOB)   signed pose-graph
+        chunks the node holds (its own and verified ones of others), PRIMARY KEY (owner, first)
+    odometry(keyframe INTEGER PRIMARY KEY, data BLOB)   the node's own keyframes not yet in a
+        chunk: 12 big-endian f64 (odometry x, y, theta; covariance row-major)
+
+Version 1 stores (no pose-graph tables) are upgraded in place when opened.
 
 ``checksum = sha256(data)``. ``put_block`` commits before returning: a block acknowledged is
 durable. The store never trusts its content: ``load_ledger`` re-imports every stored block into
@@ -19,11 +25,13 @@ killed while creating its store leaves one); any other file without our schema i
 from __future__ import annotations
 
 import sqlite3
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
+from contracts.se2 import Matrix3, Pose2
 from node import crypto
 from node.block import Block
 from node.errors import DecodeError, StoreCorrupted, StoreError
@@ -31,11 +39,20 @@ from node.genesis import Genesis
 from node.ledger import Ledger
 from node.transaction import Transaction
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+_POSE_GRAPH_SCHEMA = """
+CREATE TABLE IF NOT EXISTS chunks (
+    owner INTEGER NOT NULL, first_keyframe INTEGER NOT NULL,
+    data BLOB NOT NULL, checksum BLOB NOT NULL, PRIMARY KEY (owner, first_keyframe)
+);
+CREATE TABLE IF NOT EXISTS odometry (keyframe INTEGER PRIMARY KEY, data BLOB NOT NULL);
+"""
+_ODOMETRY = struct.Struct(">12d")
 FAR_FUTURE_MS = 2**63 - 1
 """``now_ms`` used when re-importing stored blocks: they were acknowledged earlier."""
 
-_SCHEMA = """
+_SCHEMA = (
+    """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value BLOB NOT NULL);
 CREATE TABLE blocks (
     hash BLOB PRIMARY KEY, height INTEGER NOT NULL, parent BLOB NOT NULL,
@@ -44,6 +61,8 @@ CREATE TABLE blocks (
 CREATE INDEX blocks_height ON blocks(height);
 CREATE TABLE mempool (tx_id BLOB PRIMARY KEY, data BLOB NOT NULL, checksum BLOB NOT NULL);
 """
+    + _POSE_GRAPH_SCHEMA
+)
 
 
 @dataclass(frozen=True)
@@ -125,6 +144,14 @@ class BlockStore:
         if not {"meta", "blocks", "mempool"} <= tables:
             raise StoreCorrupted(f"{self.path}: missing tables")
         meta = dict(db.execute("SELECT key, value FROM meta").fetchall())
+        if meta.get("schema_version") == 1:
+            db.executescript(
+                "BEGIN IMMEDIATE;"
+                + _POSE_GRAPH_SCHEMA
+                + f"UPDATE meta SET value = {SCHEMA_VERSION} WHERE key = 'schema_version';"
+                + "COMMIT;"
+            )
+            meta["schema_version"] = SCHEMA_VERSION
         if meta.get("schema_version") != SCHEMA_VERSION:
             raise StoreError(
                 f"{self.path}: schema version {meta.get('schema_version')!r}, "
@@ -219,6 +246,57 @@ class BlockStore:
             if _is_corruption(exc):
                 raise StoreCorrupted(f"{self.path}: corrupted store: {exc}") from exc
             raise StoreError(f"{self.path}: {exc}") from exc
+
+    # -- pose graph ----------------------------------------------------------------------------
+
+    def put_chunk(self, owner: int, first_keyframe: int, data: bytes) -> None:
+        """Store a signed pose-graph chunk (idempotent); committed before returning."""
+        db = self._db
+        try:
+            db.execute("BEGIN IMMEDIATE")
+            db.execute(
+                "INSERT OR IGNORE INTO chunks VALUES (?, ?, ?, ?)",
+                (owner, first_keyframe, data, crypto.sha256(data)),
+            )
+            db.execute("COMMIT")
+        except sqlite3.Error as exc:
+            if db.in_transaction:
+                db.execute("ROLLBACK")
+            if _is_corruption(exc):
+                raise StoreCorrupted(f"{self.path}: corrupted store: {exc}") from exc
+            raise StoreError(f"{self.path}: {exc}") from exc
+
+    def load_chunks(self) -> list[bytes]:
+        """Stored chunks (checksum-verified bytes), by owner and first keyframe."""
+        out = []
+        for data, checksum in self._execute(
+            "SELECT data, checksum FROM chunks ORDER BY owner, first_keyframe"
+        ).fetchall():
+            if not isinstance(data, bytes) or crypto.sha256(data) != checksum:
+                raise StoreCorrupted(f"{self.path}: pose-graph chunk checksum mismatch")
+            out.append(data)
+        return out
+
+    def put_odometry(
+        self, keyframe: int, odometry: tuple[float, ...], covariance: tuple[float, ...]
+    ) -> None:
+        """Store one of the node's own keyframes as it arrives; committed before returning."""
+        self._execute(
+            "INSERT OR REPLACE INTO odometry VALUES (?, ?)",
+            (keyframe, _ODOMETRY.pack(*odometry, *covariance)),
+        )
+
+    def load_odometry(self) -> dict[int, tuple[Pose2, Matrix3]]:
+        """The node's own stored keyframes: ``keyframe -> (odometry, covariance)``."""
+        out: dict[int, tuple[Pose2, Matrix3]] = {}
+        for keyframe, data in self._execute("SELECT keyframe, data FROM odometry").fetchall():
+            if not isinstance(data, bytes) or len(data) != _ODOMETRY.size:
+                raise StoreCorrupted(f"{self.path}: malformed odometry row {keyframe}")
+            values = _ODOMETRY.unpack(data)
+            v = values
+            covariance = (v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11])
+            out[int(keyframe)] = ((v[0], v[1], v[2]), covariance)
+        return out
 
     def load_mempool(self) -> list[Transaction]:
         """Stored mempool transactions, by tx id."""

@@ -155,3 +155,17 @@ def test_an_experiment_run_reports_its_faults():
     assert faults["restarts"][0]["persisted_blocks_lost"] == 0
     assert faults["converged"] and faults["schedule"][0]["action"] == "kill"
     assert outcome.spec.describe()["faults"][1]["action"] == "restart"
+
+
+def test_a_restarted_node_keeps_its_own_odometry(tmp_path):
+    # Our own keyframes exist nowhere else: the store keeps them across kill -9, so after a
+    # quick restart the node's chain of keyframes is whole and it goes on sharing it.
+    faults = [
+        {"t": 60.0, "action": "kill", "robots": [2]},
+        {"t": 60.1, "action": "restart", "robots": [2]},
+    ]
+    result = run(4, 150.0, faults, data_dir=tmp_path)
+    taken = len(result.simulation.keyframe_ground_truth[2])
+    assert result.nodes[2].pose_graph.num_keyframes(2) == taken
+    # Shared chunks lag by at most one posegraph interval (5 s, ~2 keyframes).
+    assert result.nodes[0].pose_graph.num_keyframes(2) >= taken - 3

@@ -143,3 +143,36 @@ def test_empty_file_is_a_new_store(tmp_path: Path) -> None:
 
 def test_far_future_constant_used_in_rebuild() -> None:
     assert FAR < 2**63
+
+
+def test_own_odometry_and_chunks_survive_reopening(tmp_path: Path) -> None:
+    g = genesis4()
+    path = tmp_path / "ledger.sqlite"
+    cov = (0.01, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.001)
+    with BlockStore(path, g) as store:
+        store.put_odometry(1, (0.5, 0.0, 0.1), cov)
+        store.put_odometry(2, (0.4, -0.1, 0.0), cov)
+        store.put_chunk(0, 1, b"chunk bytes")
+        store.put_chunk(0, 1, b"chunk bytes")  # idempotent
+    with BlockStore(path, g) as store:
+        assert store.load_odometry() == {1: ((0.5, 0.0, 0.1), cov), 2: ((0.4, -0.1, 0.0), cov)}
+        assert store.load_chunks() == [b"chunk bytes"]
+
+
+def test_a_version_1_store_is_upgraded_in_place(tmp_path: Path) -> None:
+    g = genesis4()
+    path = tmp_path / "ledger.sqlite"
+    with BlockStore(path, g):
+        pass
+    db = sqlite3.connect(path)
+    db.executescript(
+        "DROP TABLE chunks; DROP TABLE odometry;"
+        "UPDATE meta SET value = 1 WHERE key = 'schema_version';"
+    )
+    db.commit()
+    db.close()
+    with BlockStore(path, g) as store:
+        assert store.load_odometry() == {} and store.load_chunks() == []
+    db = sqlite3.connect(path)
+    assert db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone() == (2,)
+    db.close()
