@@ -41,6 +41,10 @@ from simulator.scenario import load_scenario
 console = Console(stderr=True)
 
 
+RUN_INFO_PERIOD_S = 5.0
+"""Wall seconds between re-publications of the run metadata."""
+
+
 @dataclass(frozen=True)
 class SwarmOptions:
     """Flags of ``bftslam swarm``."""
@@ -460,10 +464,16 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 transient=False,
             ) as progress:
                 task = progress.add_task("run", total=opts.duration, heads="")
+                next_run_info = time.monotonic() + RUN_INFO_PERIOD_S
                 while sim.process.poll() is None:
                     if faults is not None:
                         faults.step(watcher.sim_t, time.monotonic() - sim_wall_start)
                     _check_children(supervisor)
+                    if time.monotonic() >= next_run_info:
+                        # Late joiners (a dashboard opened mid-run) learn the run this way;
+                        # readers keep the last copy.
+                        next_run_info = time.monotonic() + RUN_INFO_PERIOD_S
+                        transport.publish(run_key, json.dumps(run_meta).encode())
                     heights = [
                         s.get("head", {}).get("height", 0) for s in watcher.statuses.values()
                     ]
