@@ -18,10 +18,11 @@ those still held at the end).
 
 from __future__ import annotations
 
+import functools
 import random
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from functools import partial
@@ -68,6 +69,11 @@ class SwarmSpec:
     """Contract parameters of the genesis (default: ``ContractParams()``)."""
     faults: FaultSchedule | None = None
     """Faults to inject (see the module docstring)."""
+    reuse_simulation: bool = False
+    """Replay a memoised stream of the simulator's messages for ``(scenario, seed, duration,
+    swarm)`` instead of stepping a new ``Simulation`` (runs without faults only). The world
+    never depends on the nodes, so the stream, and therefore the run, is bit-identical; an
+    experiment's runs of one seed share one simulation of the world."""
     data_dir: Path | None = None
     """Every node keeps a SQLite ``BlockStore`` at ``data_dir/node<i>/ledger.sqlite`` (a node
     resumes from a store already there); without it only the robots a fault kills keep one, in a
@@ -341,6 +347,28 @@ class _Faults:
         }
 
 
+Step = tuple[float, list[tuple[str, bytes]]]
+"""The simulated time after one simulator step and the ``(key, payload)`` it publishes."""
+
+
+def _stepped(sim: Simulation, keys: Keys, duration: float) -> Iterator[Step]:
+    """Step ``sim`` to ``duration``, encoding each step's messages (after the step, so a fault
+    applied at that time is already in force when they are published)."""
+    while sim.t < duration:
+        messages = sim.step()
+        yield sim.t, [(key_for(keys, msg), encode_message(msg)) for msg in messages]
+
+
+@functools.lru_cache(maxsize=2)
+def _simulation_stream(
+    scenario: Scenario, seed: int, duration: float, swarm: str
+) -> tuple[Simulation, tuple[Step, ...]]:
+    """The whole message stream of one simulation, and the simulation at its end (memoised:
+    an experiment's runs of one seed differ only in their nodes)."""
+    sim = Simulation(scenario, seed=seed)
+    return sim, tuple(_stepped(sim, Keys(swarm), duration))
+
+
 def run_in_process(
     spec: SwarmSpec,
     tap: Tap | None = None,
@@ -361,25 +389,31 @@ def run_in_process(
         stack.callback(swarm.close)
         honest = set(genesis.authority_ids) - set(spec.byzantine)
         faults = _Faults(schedule, swarm, keys, spec.seed, honest) if schedule else None
-        sim = Simulation(spec.scenario, seed=spec.seed, faults=schedule)
+        duration = spec.duration_s if spec.duration_s is not None else spec.scenario.duration_s
+        clock = [0.0]
         publisher = bus.endpoint()
         if tap is not None:
-            publisher.subscribe(keys.everything, lambda k, p: tap(k, p, sim.t))
-        duration = spec.duration_s if spec.duration_s is not None else spec.scenario.duration_s
+            publisher.subscribe(keys.everything, lambda k, p: tap(k, p, clock[0]))
+        steps: Iterable[Step]
+        if spec.reuse_simulation and schedule is None:
+            sim, steps = _simulation_stream(spec.scenario, spec.seed, duration, genesis.swarm)
+        else:
+            sim = Simulation(spec.scenario, seed=spec.seed, faults=schedule)
+            steps = _stepped(sim, keys, duration)
         next_progress = 0.0
-        while sim.t < duration:
-            messages = sim.step()
+        for t, batch in steps:
+            clock[0] = t
             if faults is not None:
-                faults.apply_due(sim.t)
-            bus.advance(sim.t)
-            for msg in messages:
-                publisher.publish(key_for(keys, msg), encode_message(msg))
+                faults.apply_due(t)
+            bus.advance(t)
+            for key, payload in batch:
+                publisher.publish(key, payload)
             bus.deliver()
             if faults is not None:
-                faults.observe(sim.t)
-            if progress is not None and sim.t >= next_progress:
-                progress(sim.t)
-                next_progress = sim.t + 10.0
+                faults.observe(t)
+            if progress is not None and t >= next_progress:
+                progress(t)
+                next_progress = t + 10.0
         nodes = swarm.nodes
         for robot in sorted(nodes):
             if robot not in swarm.down:

@@ -118,8 +118,11 @@ def run_suite(
         else:
             context = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+                # Runs of one seed share a simulated world (``SwarmSpec.reuse_simulation``, a
+                # small per-worker cache): hand them out together.
+                order = sorted(range(len(specs)), key=lambda i: (specs[i].seed, i))
                 futures: dict[Future[RunOutcome | str], int] = {
-                    pool.submit(_work, spec): i for i, spec in enumerate(specs)
+                    pool.submit(_work, specs[i]): i for i in order
                 }
                 for future in as_completed(futures):
                     index = futures[future]

@@ -57,7 +57,14 @@ class RunOutcome:
 
 def swarm_spec(spec: RunSpec) -> SwarmSpec:
     """The in-process swarm of ``spec`` (periodic PGO off; the observer optimises at the end)."""
-    overrides: dict[str, Any] = {"pgo_interval_s": float("inf"), "pgo_on_finish": False}
+    # Nothing reads maps or statuses during an experiment run: the observer's map and status
+    # are computed once at the end.
+    overrides: dict[str, Any] = {
+        "pgo_interval_s": float("inf"),
+        "pgo_on_finish": False,
+        "status_interval_s": float("inf"),
+        "full_status_interval_s": float("inf"),
+    }
     if spec.initial_loop_closures:
         overrides["prior_loop_closures"] = initial_loop_closures(spec)
     return SwarmSpec(
@@ -70,6 +77,7 @@ def swarm_spec(spec: RunSpec) -> SwarmSpec:
         node_overrides=overrides,
         contract=ContractParams(security_threshold=spec.security_threshold),
         faults=spec.faults,
+        reuse_simulation=True,
     )
 
 

@@ -214,3 +214,19 @@ def test_publish_replaces_only_its_own_section(tmp_path):
     assert "first" not in text and text.count("second") == 2
     assert "](results/thesis/rmse_box.png)" in text
     assert (doc.parent / "results" / "collusion" / "rmse_box.png").read_bytes() == b"png"
+
+
+def test_replaying_a_memoised_simulation_equals_stepping_a_new_one():
+    s = swarm_spec(spec(duration=200.0))
+    assert s.reuse_simulation
+    fresh = run_in_process(replace(s, reuse_simulation=False))
+    replayed = run_in_process(s)
+    again = run_in_process(s)
+    for a, b in ((fresh, replayed), (fresh, again)):
+        assert {r: n.ledger.state.state_root() for r, n in a.nodes.items()} == {
+            r: n.ledger.state.state_root() for r, n in b.nodes.items()
+        }
+        assert {r: n.ledger.head.hash for r, n in a.nodes.items()} == {
+            r: n.ledger.head.hash for r, n in b.nodes.items()
+        }
+        assert a.simulation.keyframe_ground_truth == b.simulation.keyframe_ground_truth
