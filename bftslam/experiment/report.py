@@ -145,6 +145,9 @@ def _byzantine_section(rows: Sequence[Row]) -> list[str]:
             share = _mean(_values(rows, "approved_share", mode="secured", byzantine=c, attack=att))
             bv = _values(rows, "byzantine_validated", mode="secured", byzantine=c, attack=att)
             bm = _values(rows, "byzantine_validated_multi", mode="secured", byzantine=c, attack=att)
+            bh = _values(
+                rows, "byzantine_validated_harmful", mode="secured", byzantine=c, attack=att
+            )
             rep = _values(rows, "byzantine_reputation", mode="secured", byzantine=c, attack=att)
             body.append(
                 [
@@ -152,7 +155,7 @@ def _byzantine_section(rows: Sequence[Row]) -> list[str]:
                     *cells,
                     _fmt(cov, ".1%"),
                     _fmt(share, ".1%"),
-                    f"{int(sum(bv))} ({int(sum(bm))})" if bv else "–",
+                    f"{int(sum(bv))} ({int(sum(bm))}, {int(sum(bh))})" if bv else "–",
                     f"{int(sum(rep))}" if rep else "–",
                 ]
             )
@@ -162,7 +165,7 @@ def _byzantine_section(rows: Sequence[Row]) -> list[str]:
                 *modes,
                 "coverage (secured)",
                 "approved share",
-                "Byzantine validated (of which chance triangles)",
+                "Byzantine validated (in chance triangles, harmful)",
                 "Byzantine reputation",
             ],
             body,
@@ -194,6 +197,8 @@ def _thesis_comparison(
     rep = sum(_values(rows, "byzantine_reputation", mode="secured"))
     bv = sum(_values(rows, "byzantine_validated", mode="secured"))
     bm = sum(_values(rows, "byzantine_validated_multi", mode="secured"))
+    bh = sum(_values(rows, "byzantine_validated_harmful", mode="secured"))
+    bhn = sum(_values(rows, "byzantine_validated_harmful_not_chance", mode="secured"))
 
     def verdict(ok: bool | None) -> str:
         return "–" if ok is None else ("holds" if ok else "differs")
@@ -241,10 +246,16 @@ def _thesis_comparison(
         ],
         ["Byzantine reputation (secured, all runs)", "0", f"{int(rep)}", verdict(rep == 0)],
         [
-            "validated Byzantine loop closures (secured), of which chance triangles",
+            "validated Byzantine loop closures (secured): in chance triangles, harmful",
             "–",
-            f"{int(bv)} ({int(bm)})",
-            verdict(bv == bm),
+            f"{int(bv)}: {int(bm)}, {int(bh)}",
+            verdict(None),
+        ],
+        [
+            "harmful validated Byzantine loop closures outside chance triangles (target 0)",
+            "–",
+            f"{int(bhn)}",
+            verdict(bhn == 0),
         ],
     ]
     lines = ["## Against the thesis", ""]

@@ -8,7 +8,8 @@ coverage (share of honest keyframes in the map), the contract's loop-closure cou
 (``proposed``, ``validated``, ``approved_share``, ``byzantine_validated`` and
 ``byzantine_validated_multi`` — validated Byzantine loop closures whose every triangle held two
 or more Byzantine senders — and ``byzantine_validated_harmful`` — those whose transform is
-off the truth by more than the contract's gate), the median validation latency (s), summed
+off the truth by more than the contract's gate, ``..._not_chance`` those of them with a triangle
+of one Byzantine sender), the median validation latency (s), summed
 reputation of Byzantine and honest robots, whether heads and state roots agree, the wall time
 of the simulation and of the whole run and its CPU time (s), and ``error`` (a failed run keeps
 its coordinates and the one-line reason).
@@ -46,6 +47,7 @@ COLUMNS = (
     "byzantine_validated",
     "byzantine_validated_multi",
     "byzantine_validated_harmful",
+    "byzantine_validated_harmful_not_chance",
     "latency_median",
     "byzantine_reputation",
     "honest_reputation",
@@ -100,6 +102,7 @@ def row_of(
         "byzantine_validated": lcs.get("byzantine_validated"),
         "byzantine_validated_multi": lcs.get("byzantine_validated_multi"),
         "byzantine_validated_harmful": lcs.get("byzantine_validated_harmful"),
+        "byzantine_validated_harmful_not_chance": lcs.get("byzantine_validated_harmful_not_chance"),
         "latency_median": (lcs.get("latency_s") or {}).get("median"),
         "byzantine_reputation": sum(v for r, v in reputation.items() if r in byzantine),
         "honest_reputation": sum(v for r, v in reputation.items() if r not in byzantine),

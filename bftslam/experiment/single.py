@@ -120,14 +120,18 @@ def run_one(spec: RunSpec) -> RunOutcome:
     data.last_status = {r: n.status_json(full=False) for r, n in sorted(result.nodes.items())}
     summaries: dict[str, dict[str, Any]] = {}
     maps: dict[str, dict[str, list[list[float]]]] = {}
-    harmful = harmful_byzantine_closures(observer, result, set(spec.byzantine_ids))
+    harmful, harmful_not_chance = harmful_byzantine_closures(
+        observer, result, set(spec.byzantine_ids)
+    )
     for mode in spec.modes:
         document = _estimate(mode, observer, result)
         data.estimates[OBSERVER] = document
         data.run["mode"] = mode
         evaluation = evaluate(data, OBSERVER)
         summaries[mode] = _deterministic(evaluation)
-        summaries[mode]["loop_closures"]["byzantine_validated_harmful"] = harmful
+        lcs = summaries[mode]["loop_closures"]
+        lcs["byzantine_validated_harmful"] = harmful
+        lcs["byzantine_validated_harmful_not_chance"] = harmful_not_chance
         maps[mode] = document["poses"]
     truth = {
         str(r): [[kf, *pose] for kf, pose in sorted(kfs.items())]
@@ -146,14 +150,15 @@ def run_one(spec: RunSpec) -> RunOutcome:
 
 def harmful_byzantine_closures(
     observer: NodeRuntime, result: InProcessResult, byzantine: set[int]
-) -> int:
+) -> tuple[int, int]:
     """Validated loop closures of Byzantine senders that are wrong: their transform differs from
     the true ``inv(P_sender) * P_receiver`` by more than the contract's gate (translation or
     rotation tolerance). A Byzantine closure within the gate (a random offset near zero) is
-    as good as an honest one."""
+    as good as an honest one. Returns ``(harmful, harmful and not only in chance triangles)``;
+    a chance triangle has two or more Byzantine senders."""
     truth = result.simulation.keyframe_ground_truth
     params = observer.genesis.contract_params
-    count = 0
+    count = not_chance = 0
     for record in observer.ledger.state.contract.records:
         p = record.proposal
         if record.status is not Status.VALIDATED or p.sender not in byzantine:
@@ -169,7 +174,9 @@ def harmful_byzantine_closures(
             or abs(eth) > params.rotation_tolerance
         ):
             count += 1
-    return count
+            if not all(len(robots & byzantine) >= 2 for robots in record.robot_sets):
+                not_chance += 1
+    return count, not_chance
 
 
 def _estimate(mode: str, observer: NodeRuntime, result: InProcessResult) -> dict[str, Any]:

@@ -275,9 +275,10 @@ def optimise(
         gn_params.setOrdering(ordering)
         gnc_params = gtsam.GncGaussNewtonParams(gn_params)
         gnc_params.setLossType(gtsam.GncLossType.TLS)
-        # Control-parameter step of the graduation (GTSAM's default 1.4). On 2400 s thesis maps
-        # with 3-5 Byzantine robots (280-480 outliers of ~1,000 loop closures) 2.0 selects the
-        # same inlier set and gives the same RMSE to 0.1 mm in half the outer steps.
+        # Control-parameter step of the graduation (GTSAM's default 1.4). On three 2400 s thesis
+        # maps with 3-5 Byzantine robots (280-480 outliers of ~1,000 loop closures) 2.0 selects
+        # the same inlier set in half the time; over the whole thesis suite GNC's mean RMSE
+        # moved by at most 0.01 m (5 Byzantines) and not at all with fewer.
         gnc_params.setLambdaStep(GNC_STEP)
         gnc_params.setKnownInliers(known_inliers)
         optimizer = gtsam.GncGaussNewtonOptimizer(factors, values, gnc_params)
