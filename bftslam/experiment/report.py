@@ -346,6 +346,7 @@ def _collusion_section(rows: Sequence[Row], title: str) -> list[str]:
                         f"{_mean(bv):.1f} ({_mean(bh) or 0:.1f})" if bv else "–",
                         _mean_std(_values(rows, "rmse", mode="secured", **where)),
                         _mean_std(_values(rows, "rmse", mode="unsecured", **where)),
+                        _fmt(_mean(_values(rows, "coverage", mode="secured", **where)), ".1%"),
                         _fmt(_mean(_values(rows, "validated", mode="secured", **where)), ".0f"),
                     ]
                 )
@@ -357,6 +358,7 @@ def _collusion_section(rows: Sequence[Row], title: str) -> list[str]:
             "Byzantine validated (harmful), mean",
             "RMSE secured",
             "RMSE unsecured",
+            "coverage (secured)",
             "validated",
         ],
         body,
