@@ -161,8 +161,9 @@ def run_all(
     e = raw["ed25519"]
     rows.append(
         _row(
-            "block verification / raw libsodium verify",
-            f"{e.get('ratio', float('nan')):.2f}",
+            "block verification (first sight) / raw libsodium verify",
+            f"{e.get('ratio', float('nan')):.2f} ({e.get('repeat_blocks_per_s', 0):,.0f}/s"
+            " for blocks seen before)",
             "share",
             None,
         )

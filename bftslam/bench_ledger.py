@@ -41,10 +41,12 @@ def _headers(n_blocks: int, n_robots: int) -> tuple[Any, list[BlockHeader], Bloc
 
 
 def bench_signature_verification(n_blocks: int = 500, n_robots: int = 8) -> dict[str, float]:
-    """Return ``{"blocks_per_s", "raw_verifies_per_s", "ratio", "message_bytes", "n"}``.
+    """Return ``{"blocks_per_s", "raw_verifies_per_s", "ratio", "repeat_blocks_per_s",
+    "message_bytes", "n"}``.
 
-    ``ratio = blocks_per_s / raw_verifies_per_s`` (1.0 means the validation path adds nothing
-    over the bare signature check).
+    ``ratio = blocks_per_s / raw_verifies_per_s`` on blocks seen for the first time (the
+    verification memo cleared; 1.0 means the validation path adds nothing over the bare
+    signature check); ``repeat_blocks_per_s`` validates the same blocks again (memoised).
     """
     genesis, headers, parent = _headers(n_blocks, n_robots)
     now_ms = 2**62
@@ -53,11 +55,17 @@ def bench_signature_verification(n_blocks: int = 500, n_robots: int = 8) -> dict
     key = nacl.signing.VerifyKey(genesis.public_key(headers[0].signer))
     pairs = [(h.signing_bytes(), h.signature) for h in headers]
     path_s = raw_s = float("inf")
+    memo_s = float("inf")
     for _ in range(3):  # alternate and keep the best of three runs of each
+        crypto.clear_verify_cache()  # first sight: a node meeting these blocks for the first time
         start = time.perf_counter()
         for h in headers:
             consensus.validate_header(genesis, h, parent, (), now_ms)
         path_s = min(path_s, time.perf_counter() - start)
+        start = time.perf_counter()  # the same blocks again (relays, sync): memoised
+        for h in headers:
+            consensus.validate_header(genesis, h, parent, (), now_ms)
+        memo_s = min(memo_s, time.perf_counter() - start)
         start = time.perf_counter()
         for message, signature in pairs:
             key.verify(message, signature)
@@ -71,6 +79,7 @@ def bench_signature_verification(n_blocks: int = 500, n_robots: int = 8) -> dict
         "blocks_per_s": blocks_per_s,
         "raw_verifies_per_s": raw_per_s,
         "ratio": blocks_per_s / raw_per_s,
+        "repeat_blocks_per_s": n_blocks / memo_s,
     }
 
 

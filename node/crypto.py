@@ -98,6 +98,11 @@ def verify(public_key: bytes, message: bytes, signature: bytes) -> bool:
     return _verify_exact(bytes(public_key), bytes(message), bytes(signature))
 
 
+def clear_verify_cache() -> None:
+    """Forget every memoised verification (benchmarks time first sight with it)."""
+    _verify_exact.cache_clear()
+
+
 VERIFY_CACHE_SIZE = 16384
 """Triples remembered by ``verify`` (~ the transactions and chunks of a long 8-robot run)."""
 
