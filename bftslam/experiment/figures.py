@@ -28,6 +28,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from bftslam.evaluation.ape import ape
+from bftslam.experiment.results import select
 from contracts.se2 import Pose2
 
 MODE_ORDER = ("deadreckoning", "unsecured", "gnc", "secured")
@@ -40,10 +41,12 @@ MODE_COLOURS = {
 Row = Mapping[str, Any]
 
 
-def _ok(rows: Sequence[Row], **where: Any) -> list[Row]:
-    return [
-        r for r in rows if r.get("error") is None and all(r.get(k) == v for k, v in where.items())
-    ]
+def _save(fig: Any, path: Path) -> Path:
+    """Lay out, write (110 dpi) and close ``fig``; return ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _mean(values: Sequence[float | None]) -> float | None:
@@ -56,7 +59,7 @@ def write_figures(rows: Sequence[Row], out: Path) -> list[Path]:
     folder = out / "figures"
     folder.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    byz_rows = _ok(rows, study="byzantine")
+    byz_rows = select(rows, study="byzantine")
     for make in (
         lambda: _rmse_box(byz_rows, folder / "rmse_box.png"),
         lambda: _ape_stats(byz_rows, folder / "ape_stats.png"),
@@ -64,9 +67,9 @@ def write_figures(rows: Sequence[Row], out: Path) -> list[Path]:
         lambda: _reputation(byz_rows, folder / "reputation.png"),
         lambda: _security_levels(rows, folder / "security_levels.png"),
         lambda: _trajectories(byz_rows, out, folder / "trajectories.png"),
-        lambda: _collusion(_ok(rows, study="collusion"), folder / "collusion.png"),
-        lambda: _collusion(_ok(rows, study="chance"), folder / "chance_triangles.png"),
-        lambda: _scale(_ok(rows, study="scale"), folder / "scale.png"),
+        lambda: _collusion(select(rows, study="collusion"), folder / "collusion.png"),
+        lambda: _collusion(select(rows, study="chance"), folder / "chance_triangles.png"),
+        lambda: _scale(select(rows, study="scale"), folder / "scale.png"),
     ):
         path = make()
         if path is not None:
@@ -131,10 +134,7 @@ def _rmse_box(rows: Sequence[Row], path: Path) -> Path | None:
         ax.set_title(f"attack {attack}")
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _ape_stats(rows: Sequence[Row], path: Path) -> Path | None:
@@ -164,10 +164,7 @@ def _ape_stats(rows: Sequence[Row], path: Path) -> Path | None:
         ax.set_ylabel(f"APE {stat} (m), mean over seeds and attacks")
         ax.grid(True, axis="y", alpha=0.3)
     axes[0][0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _approved_share(rows: Sequence[Row], path: Path) -> Path | None:
@@ -187,10 +184,7 @@ def _approved_share(rows: Sequence[Row], path: Path) -> Path | None:
     ax.set_ylim(0, 1)
     ax.grid(True, alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _reputation(rows: Sequence[Row], path: Path) -> Path | None:
@@ -213,14 +207,11 @@ def _reputation(rows: Sequence[Row], path: Path) -> Path | None:
     ax.set_ylabel("reputation (sum of security levels)")
     ax.legend()
     ax.grid(True, axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _security_levels(rows: Sequence[Row], path: Path) -> Path | None:
-    source = _ok(rows, study="security_levels", mode="secured") or _ok(
+    source = select(rows, study="security_levels", mode="secured") or select(
         rows, study="byzantine", mode="secured", byzantine=0
     )
     totals: dict[int, int] = {}
@@ -238,10 +229,7 @@ def _security_levels(rows: Sequence[Row], path: Path) -> Path | None:
     study = source[0]["study"]
     ax.set_title(f"{study}: {len(source)} runs")
     ax.grid(True, axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _trajectories(rows: Sequence[Row], out: Path, path: Path) -> Path | None:
@@ -294,10 +282,7 @@ def _trajectories(rows: Sequence[Row], out: Path, path: Path) -> Path | None:
         ax.set_aspect("equal")
         ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _trajectories_of(
@@ -336,10 +321,7 @@ def _collusion(rows: Sequence[Row], path: Path) -> Path | None:
     ax.set_ylabel("validated Byzantine loop closures")
     ax.legend()
     ax.grid(True, axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _scale(rows: Sequence[Row], path: Path) -> Path | None:
@@ -372,7 +354,4 @@ def _scale(rows: Sequence[Row], path: Path) -> Path | None:
     ax1.legend()
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
