@@ -31,7 +31,6 @@ with one line naming the file, the fault's index and the key.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -312,16 +311,7 @@ def _resolve(path: str | Path) -> Path:
 def load_faults(path: str | Path) -> FaultSchedule:
     """Load the ``[[fault]]`` array of a TOML file (a fault file or a scenario that carries
     faults; a bare name looks in ``simulator/scenarios``). ``FaultError`` naming the file."""
+    from simulator.scenario import read_toml  # the scenario module imports this one
+
     p = _resolve(path)
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise FaultError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FaultError(f"{p}: invalid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise FaultError(f"{p}: not UTF-8 text") from None
-    except (ValueError, RecursionError):
-        raise FaultError(f"{p}: invalid TOML: number too long or nested too deeply") from None
-    return faults_from_dict(data, str(p))
+    return faults_from_dict(read_toml(p, FaultError), str(p))

@@ -319,15 +319,20 @@ def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     if not p.exists() and p.suffix == "" and (SCENARIOS_DIR / f"{p}.toml").exists():
         p = SCENARIOS_DIR / f"{p}.toml"
+    return scenario_from_dict(read_toml(p, ScenarioError), str(p))
+
+
+def read_toml(path: Path, error: type[Exception]) -> dict[str, Any]:
+    """Parse the TOML file ``path``; any failure (unreadable, not UTF-8, invalid TOML, huge
+    integers, deep nesting) raises ``error`` with a one-line message naming the file."""
     try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
     except OSError as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc.strerror or exc}") from None
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: invalid TOML: {exc}") from None
+        raise error(f"{path}: invalid TOML: {exc}") from None
     except UnicodeDecodeError:
-        raise ScenarioError(f"{p}: not UTF-8 text") from None
+        raise error(f"{path}: not UTF-8 text") from None
     except (ValueError, RecursionError):  # tomllib: huge integers, deep nesting
-        raise ScenarioError(f"{p}: invalid TOML: number too long or nested too deeply") from None
-    return scenario_from_dict(data, str(p))
+        raise error(f"{path}: invalid TOML: number too long or nested too deeply") from None

@@ -33,7 +33,6 @@ the key.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -41,7 +40,7 @@ from typing import Any
 from node.attacks import AttackError, parse_attack
 from simulator.errors import ScenarioError
 from simulator.faults import FaultError, FaultSchedule, faults_from_list, load_faults
-from simulator.scenario import Scenario, load_scenario
+from simulator.scenario import Scenario, load_scenario, read_toml
 from simulator.tiling import tiled_scenario
 
 SUITES_DIR = Path(__file__).parent / "suites"
@@ -205,17 +204,10 @@ def load_suite(name_or_path: str | Path) -> Suite:
     p = Path(name_or_path)
     if not p.exists() and p.suffix == "" and (SUITES_DIR / f"{p}.toml").exists():
         p = SUITES_DIR / f"{p}.toml"
-    try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
+    if not p.exists():
         known = ", ".join(suite_names())
-        raise SuiteError(f"{p}: no such suite file (shipped suites: {known})") from None
-    except OSError as exc:
-        raise SuiteError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SuiteError(f"{p}: invalid TOML: {exc}") from None
-    return suite_from_dict(data, p)
+        raise SuiteError(f"{p}: no such suite file (shipped suites: {known})")
+    return suite_from_dict(read_toml(p, SuiteError), p)
 
 
 def suite_from_dict(data: dict[str, Any], path: Path) -> Suite:
