@@ -121,6 +121,10 @@ def run_all(
             "replay_no_covariance",
             lambda: bench_replay_throughput(10_000 if quick else 100_000, covariance=False),
         ),
+        (
+            "replay_sequential",
+            lambda: bench_replay_throughput(10_000 if quick else 100_000, engine="sequential"),
+        ),
         ("ed25519", lambda: bench_signature_verification(200 if quick else 500)),
         ("pgo", lambda: bench_pgo(robots=8, keyframes=150 if quick else 600)),
         ("inprocess", lambda: bench_inprocess(300.0 if quick else 2400.0)),
@@ -146,16 +150,18 @@ def run_all(
             c["speedup"] >= 100,
         )
     )
-    for key in ("replay", "replay_no_covariance"):
+    for key in ("replay", "replay_no_covariance", "replay_sequential"):
         r = raw[key]
         label = "with" if r["covariance"] else "without"
+        sequential = r["engine"] == "sequential"
         rows.append(
             _row(
-                f"contract replay, {r['proposals']} proposals {label} covariance",
+                f"contract replay, {r['proposals']} proposals {label} covariance"
+                + (", --engine sequential (a node's path)" if sequential else ""),
                 f"{r['per_second']:,.0f}/s on one core ({r['per_wall_second']:,.0f}/s wall;"
                 f" {r['triangles']:,} triangles)",
-                ">= 20,000/s",
-                r["per_second"] >= 20_000,
+                "" if sequential else ">= 20,000/s",
+                None if sequential else r["per_second"] >= 20_000,
             )
         )
     e = raw["ed25519"]

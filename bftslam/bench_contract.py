@@ -71,11 +71,14 @@ def bench_incremental_vs_reference(n: int = 2000) -> dict[str, Any]:
     }
 
 
-def bench_replay_throughput(n: int = 100_000, covariance: bool = True) -> dict[str, Any]:
+def bench_replay_throughput(
+    n: int = 100_000, covariance: bool = True, engine: str = "auto"
+) -> dict[str, Any]:
     """End-to-end ``contract replay`` (parse JSON lines + contract) over 64 robots, 50 scenes.
 
     100,000 meetings of 64 robots at 50 scenes is nearly every pair at every scene (capacity
-    100,800): the densest case, with about 5 triangles closed per proposal.
+    100,800): the densest case, with about 5 triangles closed per proposal. ``engine`` as
+    ``contract replay --engine`` (``sequential`` is the node's one-proposal-at-a-time path).
     """
     proposals = random_meetings(n, robots=64, scenes=50, seed=2)
     if not covariance:
@@ -84,7 +87,7 @@ def bench_replay_throughput(n: int = 100_000, covariance: bool = True) -> dict[s
         path = Path(tmp) / "proposals.jsonl"
         path.write_text("".join(json.dumps(p.to_dict()) + "\n" for p in proposals))
         start, cpu_start = time.perf_counter(), time.process_time()
-        result = replay(read_proposals(str(path)), ContractParams())
+        result = replay(read_proposals(str(path)), ContractParams(), engine)
         json.dumps(result)
         elapsed = time.process_time() - cpu_start
         wall = time.perf_counter() - start
@@ -92,6 +95,7 @@ def bench_replay_throughput(n: int = 100_000, covariance: bool = True) -> dict[s
     return {
         "proposals": n,
         "covariance": covariance,
+        "engine": engine,
         "seconds": elapsed,
         "wall_seconds": wall,
         "per_second": n / elapsed,

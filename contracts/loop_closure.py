@@ -57,19 +57,30 @@ Triangle = tuple[int, int, int]
 
 @dataclass(slots=True)
 class LoopClosureRecord:
-    """The contract's record of one proposal (mutable inside the contract only)."""
+    """The contract's record of one proposal (mutable inside the contract only).
+
+    ``witnesses`` holds, for every accepted triangle the closure belongs to, the robot that is
+    neither its sender nor its receiver: the triangle's robot set is ``{sender, receiver, w}``,
+    so distinct witnesses are exactly distinct robot sets.
+    """
 
     index: int
     proposal: LoopClosureProposal
     status: Status
     reason: RefusalReason | None = None
-    robot_sets: set[frozenset[int]] = field(default_factory=set)
+    witnesses: set[int] = field(default_factory=set)
     geometry: EdgeGeometry | None = None
 
     @property
     def security_level(self) -> int:
         """Number of distinct robot sets among the accepted triangles holding this closure."""
-        return len(self.robot_sets)
+        return len(self.witnesses)
+
+    @property
+    def robot_sets(self) -> set[frozenset[int]]:
+        """Robot sets ``{sender, receiver, witness}`` of the accepted triangles holding it."""
+        p = self.proposal
+        return {frozenset((p.sender, p.receiver, w)) for w in self.witnesses}
 
     def clone(self) -> LoopClosureRecord:
         """Return an independent copy."""
@@ -78,7 +89,7 @@ class LoopClosureRecord:
             self.proposal,
             self.status,
             self.reason,
-            set(self.robot_sets),
+            set(self.witnesses),
             self.geometry,
         )
 
@@ -151,7 +162,8 @@ def fast_triangle_holds(
     Same formulas as ``contracts.se2``: ``T12 = T1 T2`` with ``cos(t1 + t2) = c1 c2 - s1 s2``,
     residual ``R = T12 T3``; covariance ``A1 S1 A1^T + A12 S2 A12^T + S3`` with
     ``A = [[c, -s, y], [s, c, -x], [0, 0, 1]]`` (``se2_adjoint``); ``r^T Sigma^-1 r`` through
-    the adjugate of the symmetric ``Sigma``. The differential tests hold it to the reference.
+    the adjugate of the symmetric ``Sigma``. The differential tests hold it to the reference,
+    and ``contracts.batch.triangle_gates`` is the same arithmetic on arrays.
     """
     x1, y1, t1, c1, s1, cov1 = g1
     x2, y2, t2, c2, s2, cov2 = g2
@@ -273,8 +285,8 @@ class LoopClosureContract:
         self.records.append(record)
         self._by_edge[edge_key] = index
 
-        touched_levels: dict[int, int] = {}
-        new_triangles = self._close_triangles(record, scene, tail, head, touched_levels)
+        pending_touched: dict[int, LoopClosureRecord] = {}
+        new_triangles = self._close_triangles(record, scene, tail, head, pending_touched)
         out_key, in_key = (scene, tail), (scene, head)
         out_edges = self._out_edges.get(out_key)
         if out_edges is None:
@@ -284,19 +296,19 @@ class LoopClosureContract:
         if in_edges is None:
             in_edges = self._in_edges[in_key] = {}
         in_edges[tail] = index
-        if not touched_levels:
+        if not new_triangles:
             return ProposalOutcome(index, Status.PENDING, None, (), ())
 
         newly_validated = []
-        for i in sorted(touched_levels):
-            member = self.records[i]
-            member_sender = member.proposal.sender
-            if member.status is Status.VALIDATED:
-                self.reputation[member_sender] += member.security_level - touched_levels[i]
-            elif member.security_level >= params.security_threshold:
+        threshold = params.security_threshold
+        for i in sorted(pending_touched):
+            member = pending_touched[i]
+            level = len(member.witnesses)
+            if level >= threshold:
                 member.status = Status.VALIDATED
+                member_sender = member.proposal.sender
                 self.balances[member_sender] += params.stake + params.reward
-                self.reputation[member_sender] += member.security_level
+                self.reputation[member_sender] += level
                 newly_validated.append(i)
         return ProposalOutcome(
             index, record.status, None, tuple(new_triangles), tuple(newly_validated)
@@ -327,12 +339,14 @@ class LoopClosureContract:
         scene: str,
         tail: tuple[int, int],
         head: tuple[int, int],
-        touched_levels: dict[int, int],
+        pending_touched: dict[int, LoopClosureRecord],
     ) -> list[Triangle]:
         """Find the accepted triangles ``new -> q -> r -> new`` and register them.
 
-        ``tail`` / ``head`` are the new record's vertices at ``scene``; ``touched_levels``
-        receives, for every member of a new triangle, its level before.
+        ``tail`` / ``head`` are the new record's vertices at ``scene``. Each accepted triangle
+        adds its third robot to the witnesses of its three members; a validated member's
+        sender gains one reputation per new witness, and pending members land in
+        ``pending_touched`` (index -> record) for the caller's threshold check.
         """
         found: list[Triangle] = []
         out_of_head = self._out_edges.get((scene, head))
@@ -341,15 +355,24 @@ class LoopClosureContract:
         into_tail = self._in_edges.get((scene, tail))
         if not into_tail:
             return found
-        p = record.proposal
         thirds = out_of_head.keys() & into_tail.keys()
+        if not thirds:
+            return found
+        p = record.proposal
+        sender, receiver = p.sender, p.receiver
         params = self.params
+        records = self.records
+        reputation = self.reputation
         geometry = record.geometry
-        for w in sorted(thirds, key=out_of_head.__getitem__):
-            if w[0] == p.sender or w[0] == p.receiver:
+        own_witnesses = record.witnesses
+        validated = Status.VALIDATED
+        index = record.index
+        for w in sorted(thirds, key=out_of_head.__getitem__) if len(thirds) > 1 else thirds:
+            witness = w[0]
+            if witness in (sender, receiver):
                 continue
             q_index, r_index = out_of_head[w], into_tail[w]
-            q_record, r_record = self.records[q_index], self.records[r_index]
+            q_record, r_record = records[q_index], records[r_index]
             if not fast_triangle_holds(
                 geometry,  # type: ignore[arg-type]
                 q_record.geometry,  # type: ignore[arg-type]
@@ -358,18 +381,30 @@ class LoopClosureContract:
             ):
                 continue
             # The new record has the highest index of all.
-            triangle: Triangle = (
-                (q_index, r_index, record.index)
-                if q_index < r_index
-                else (r_index, q_index, record.index)
+            found.append(
+                (q_index, r_index, index) if q_index < r_index else (r_index, q_index, index)
             )
-            robots = frozenset((p.sender, p.receiver, w[0]))
-            self.triangles.append(triangle)
-            for member in (q_record, r_record, record):
-                if member.index not in touched_levels:
-                    touched_levels[member.index] = len(member.robot_sets)
-                member.robot_sets.add(robots)
-            found.append(triangle)
+            own_witnesses.add(witness)
+            # q runs receiver -> witness (third robot: sender); r runs witness -> sender.
+            witnesses = q_record.witnesses
+            if q_record.status is validated:
+                level = len(witnesses)
+                witnesses.add(sender)
+                reputation[receiver] += len(witnesses) - level
+            else:
+                witnesses.add(sender)
+                pending_touched[q_index] = q_record
+            witnesses = r_record.witnesses
+            if r_record.status is validated:
+                level = len(witnesses)
+                witnesses.add(receiver)
+                reputation[witness] += len(witnesses) - level
+            else:
+                witnesses.add(receiver)
+                pending_touched[r_index] = r_record
+        if found:
+            pending_touched[index] = record
+            self.triangles.extend(found)
         return found
 
     # -- snapshots and digests -----------------------------------------------------------------

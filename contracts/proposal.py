@@ -120,21 +120,12 @@ class LoopClosureProposal:
         """Parse the JSON form; raise ``InvalidProposal`` with a one-line reason."""
         if not isinstance(data, dict):
             raise InvalidProposal("a proposal must be a JSON object")
-        required = (
-            "scene",
-            "sender",
-            "sender_keyframe",
-            "receiver",
-            "receiver_keyframe",
-            "transform",
-        )
-        optional = ("covariance", "sender_pose", "receiver_pose", "descriptor")
-        missing = [k for k in required if k not in data]
+        if not data.keys() <= _FIELDS:
+            unknown = sorted(repr(k)[:40] for k in data.keys() - _FIELDS)
+            raise InvalidProposal(f"unknown field(s): {', '.join(unknown[:5])}")
+        missing = [k for k in _REQUIRED if k not in data]
         if missing:
             raise InvalidProposal(f"missing field(s): {', '.join(missing)}")
-        unknown = sorted(repr(k)[:40] for k in set(data) - set(required) - set(optional))
-        if unknown:
-            raise InvalidProposal(f"unknown field(s): {', '.join(unknown[:5])}")
         covariance = data.get("covariance")
         if covariance is not None:
             if (
@@ -143,26 +134,28 @@ class LoopClosureProposal:
                 or not all(isinstance(row, list) and len(row) == 3 for row in covariance)
             ):
                 raise InvalidProposal("covariance must be a 3x3 list of lists")
-            covariance = tuple(v for row in covariance for v in row)
+            covariance = _as_tuple(
+                "covariance", [*covariance[0], *covariance[1], *covariance[2]], 9
+            )
+        sender_pose = data.get("sender_pose")
+        receiver_pose = data.get("receiver_pose")
         proposal = cls(
-            scene=data["scene"],
-            sender=data["sender"],
-            sender_keyframe=data["sender_keyframe"],
-            receiver=data["receiver"],
-            receiver_keyframe=data["receiver_keyframe"],
-            transform=_as_tuple("transform", data["transform"], 3),  # type: ignore[arg-type]
-            covariance=_as_tuple("covariance", covariance, 9)  # type: ignore[arg-type]
-            if covariance is not None
-            else None,
-            sender_pose=_as_tuple("sender_pose", data["sender_pose"], 3)  # type: ignore[arg-type]
-            if data.get("sender_pose") is not None
-            else None,
-            receiver_pose=_as_tuple("receiver_pose", data["receiver_pose"], 3)  # type: ignore[arg-type]
-            if data.get("receiver_pose") is not None
-            else None,
-            descriptor=data.get("descriptor"),
+            data["scene"],
+            data["sender"],
+            data["sender_keyframe"],
+            data["receiver"],
+            data["receiver_keyframe"],
+            _as_tuple("transform", data["transform"], 3),  # type: ignore[arg-type]
+            covariance,  # type: ignore[arg-type]
+            None if sender_pose is None else _as_tuple("sender_pose", sender_pose, 3),  # type: ignore[arg-type]
+            None if receiver_pose is None else _as_tuple("receiver_pose", receiver_pose, 3),  # type: ignore[arg-type]
+            data.get("descriptor"),
         )
         return proposal.validated()
+
+
+_REQUIRED = ("scene", "sender", "sender_keyframe", "receiver", "receiver_keyframe", "transform")
+_FIELDS = frozenset((*_REQUIRED, "covariance", "sender_pose", "receiver_pose", "descriptor"))
 
 
 def _is_int(value: object) -> bool:
@@ -170,6 +163,12 @@ def _is_int(value: object) -> bool:
 
 
 def _as_tuple(name: str, value: Any, length: int) -> tuple[float, ...]:
+    if type(value) is list and len(value) == length:
+        for v in value:
+            if type(v) is not float:
+                break
+        else:  # the common case: JSON floats only
+            return tuple(value)
     if not isinstance(value, (list, tuple)) or len(value) != length:
         raise InvalidProposal(f"{name} must be a list of {length} numbers")
     out = []

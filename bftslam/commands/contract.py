@@ -15,7 +15,10 @@ from contracts import (
     InvalidProposal,
     LoopClosureContract,
     LoopClosureProposal,
+    RefusalReason,
+    Status,
 )
+from contracts.batch import evaluate_stream
 
 
 def add_contract_param_flags(parser: argparse.ArgumentParser) -> None:
@@ -74,6 +77,14 @@ def register(subparsers: Any) -> None:
     )
     replay.add_argument("file", help="JSON-lines file, '-' for standard input")
     add_contract_param_flags(replay)
+    replay.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="auto",
+        help="batch: whole-stream evaluation (same outcome, faster on large logs); "
+        "sequential: one proposal at a time, as a node; auto (default): batch when the "
+        "stream allows it",
+    )
     replay.set_defaults(func=run_replay)
 
 
@@ -104,27 +115,73 @@ def read_proposals(path: str) -> list[LoopClosureProposal]:
     return proposals
 
 
-def replay(proposals: list[LoopClosureProposal], params: ContractParams) -> dict[str, Any]:
-    """Run the contract over ``proposals`` and return the JSON-ready outcome."""
+ENGINES = ("auto", "batch", "sequential")
+
+
+def replay(
+    proposals: list[LoopClosureProposal], params: ContractParams, engine: str = "auto"
+) -> dict[str, Any]:
+    """Run the contract over ``proposals`` and return the JSON-ready outcome.
+
+    ``engine``: ``sequential`` applies ``LoopClosureContract.propose`` one proposal at a time,
+    as a node does; ``batch`` evaluates the whole stream with ``contracts.batch`` (same
+    outcome, several times faster on large logs) and ``auto`` uses it unless the stream needs
+    the sequential contract. The result carries no word of which engine ran.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}")
     accounts = sorted({p.sender for p in proposals} | {p.receiver for p in proposals})
-    contract = LoopClosureContract(params, accounts)
     # The contract allocates many small containers but no reference cycles: pausing the cyclic
-    # collector saves its repeated full scans of the growing state (about 20 % of the time).
+    # collector saves its repeated full scans of the growing state (about 20 % of the time,
+    # and more while the result is built).
     was_enabled = gc.isenabled()
     gc.disable()
     try:
-        for proposal in proposals:
-            contract.propose(proposal)
+        outcome = None
+        if engine != "sequential":
+            outcome = evaluate_stream(proposals, params, accounts)
+        if outcome is None:
+            if engine == "batch":
+                raise CliError("this stream needs the sequential engine (see contracts/batch.py)")
+            return _sequential_result(proposals, params, accounts)
+        return {
+            "loop_closures": [
+                {
+                    "index": i,
+                    "status": _STATUS_TEXT[status],
+                    "security_level": level,
+                    "reason": None if reason is None else _REASON_TEXT[reason],
+                }
+                for i, (status, level, reason) in enumerate(
+                    zip(outcome.statuses, outcome.levels, outcome.reasons, strict=True)
+                )
+            ],
+            "triangles": outcome.triangles.tolist(),
+            "reputation": {str(k): v for k, v in outcome.reputation.items()},
+            "balances": {str(k): v for k, v in outcome.balances.items()},
+        }
     finally:
         if was_enabled:
             gc.enable()
+
+
+_STATUS_TEXT = {status: status.value for status in Status}
+_REASON_TEXT = {reason: reason.value for reason in RefusalReason}
+
+
+def _sequential_result(
+    proposals: list[LoopClosureProposal], params: ContractParams, accounts: list[int]
+) -> dict[str, Any]:
+    contract = LoopClosureContract(params, accounts)
+    for proposal in proposals:
+        contract.propose(proposal)
     return {
         "loop_closures": [
             {
                 "index": r.index,
-                "status": r.status.value,
+                "status": _STATUS_TEXT[r.status],
                 "security_level": r.security_level,
-                "reason": r.reason.value if r.reason else None,
+                "reason": None if r.reason is None else _REASON_TEXT[r.reason],
             }
             for r in contract.records
         ],
@@ -137,7 +194,7 @@ def replay(proposals: list[LoopClosureProposal], params: ContractParams) -> dict
 def run_replay(args: argparse.Namespace) -> int:
     """Handler of ``contract replay``."""
     params = contract_params_from_args(args)
-    result = replay(read_proposals(args.file), params)
+    result = replay(read_proposals(args.file), params, args.engine)
     json.dump(result, sys.stdout, separators=(",", ":"))
     sys.stdout.write("\n")
     return 0
