@@ -3,9 +3,9 @@
 The launcher kills node processes (SIGKILL, an expected exit) and restarts them with the same
 ``--data`` directory when the simulator's clock reaches their times (``FaultRunner.step``); the
 simulator applies partitions and drops to the proximity graph the nodes filter on (a drop
-leaves each link out of the graph with the drop share, drawn every ``proximity_period_s``).
-``delay`` is refused: nothing between two node processes can hold a message for a simulated time
-(only the in-memory bus of ``bftslam experiment`` delays). After a kill the launcher lists the
+leaves each link out of the graph with the drop share, drawn every ``proximity_period_s``), and
+puts the ``delay`` in force into that graph, for every node to hold what it receives from its
+peers that long in simulated time (``node.ingress``). After a kill the launcher lists the
 blocks in the node's store; after the run it checks the restarted node's ledger still holds
 every one of them (``FaultRunner.lost_blocks``).
 """
@@ -48,11 +48,6 @@ def load_fault_schedule(
         raise CliError(str(exc)) from exc
     if not schedule:
         return None
-    if "delay" in schedule.actions:
-        raise CliError(
-            f"{schedule.source}: delay faults run only in process (bftslam experiment): "
-            "node processes have no way to hold a message for a simulated time"
-        )
     if not proximity_filter and schedule.actions & {"partition", "drop"}:
         raise CliError(
             f"{schedule.source}: partition and drop faults act on the proximity graph, "
@@ -63,7 +58,7 @@ def load_fault_schedule(
 
 class FaultRunner:
     """Carries out the kills and restarts of ``schedule`` and records every event as injected
-    (partitions, drops and heals are done by the simulator, exactly at their time)."""
+    (partitions, drops, delays and heals are done by the simulator, exactly at their time)."""
 
     def __init__(
         self,

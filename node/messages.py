@@ -35,6 +35,7 @@ from node.errors import DecodeError
 WIRE_VERSION = 1
 DEFAULT_MAX_SIZE = 65536
 MAX_EDGES = 4096
+MAX_DELAY_S = 3600.0
 MAX_ROBOTS_IN_STATES = 1024
 
 RobotState = tuple[int, float, float, float]
@@ -149,20 +150,30 @@ class ClockTick:
 @dataclass(frozen=True, slots=True)
 class ProximityGraph:
     """Robots within radio range at time ``t``: ``edges`` are sorted unique pairs ``(i, j)``,
-    ``i < j``."""
+    ``i < j``. ``delay_s``: the ``delay`` fault in force in a process swarm (simulated seconds
+    every node holds node-to-node messages for, ``node.ingress``); omitted from the JSON when 0.
+    """
 
     TYPE: ClassVar[str] = "proximity"
     t: float
     edges: tuple[tuple[int, int], ...]
+    delay_s: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         """Return the JSON object of the fields."""
-        return {"t": self.t, "edges": [list(e) for e in self.edges]}
+        out: dict[str, Any] = {"t": self.t, "edges": [list(e) for e in self.edges]}
+        if self.delay_s:
+            out["delay_s"] = self.delay_s
+        return out
 
     @classmethod
     def from_json(cls, data: Any) -> ProximityGraph:
         """Parse and validate; raise ``DecodeError``."""
-        d = _fields(data, cls.TYPE, ("t", "edges"))
+        delayed = isinstance(data, dict) and "delay_s" in data
+        d = _fields(data, cls.TYPE, ("t", "edges", "delay_s") if delayed else ("t", "edges"))
+        delay_s = _float_value(d["delay_s"], "delay_s") if delayed else 0.0
+        if not 0 <= delay_s <= MAX_DELAY_S:
+            raise DecodeError(f"delay_s must be in [0, {MAX_DELAY_S:g}]")
         raw = d["edges"]
         if not isinstance(raw, list) or len(raw) > MAX_EDGES:
             raise DecodeError(f"edges must be a list of at most {MAX_EDGES} pairs")
@@ -180,7 +191,7 @@ class ProximityGraph:
             edges.append((i, j))
         if any(a >= b for a, b in pairwise(edges)):
             raise DecodeError("edges must be sorted and unique")
-        return cls(_time(d), tuple(edges))
+        return cls(_time(d), tuple(edges), delay_s)
 
 
 @dataclass(frozen=True, slots=True)

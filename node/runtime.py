@@ -37,6 +37,7 @@ from node.attacks import Attack, AttackContext, BlockPlan, Injection
 from node.block import Block
 from node.errors import DecodeError, NodeError, StoreCorrupted
 from node.genesis import Genesis
+from node.ingress import HeldDeliveries
 from node.keys import Keys
 from node.ledger import INVALID, KNOWN, ORPHAN, Ledger
 from node.mapping.pgo import MapEstimate, optimise
@@ -179,6 +180,8 @@ class NodeRuntime:
         self.clock_seen = False
         self.finished = False
         self.neighbours: frozenset[int] = frozenset()
+        self.ingress_delay_s = 0.0  # the delay fault in force (ProximityGraph.delay_s)
+        self._held = HeldDeliveries()
         self.counters: Counter[str] = Counter()
         self.outbox: list[Action] = []
         self.pose_graph = PoseGraph()
@@ -246,18 +249,47 @@ class NodeRuntime:
                 # our own gossip echoed back: nothing to do
             elif not self._in_range(source):
                 self._drop("out_of_range")
-            elif topic == "tx":
-                self._handle_tx(payload)
-            elif topic == "block":
-                self._handle_block(source, payload)
-            elif topic == "head":
-                self._handle_head(source, payload)
-            elif topic == "posegraph":
-                self._handle_chunk(payload)
+            elif self.ingress_delay_s > 0 or self._held:
+                self._hold(("sample", source, topic, payload))
             else:
-                self._drop(f"unexpected_topic:{topic}")
+                self._handle_peer(source, topic, payload)
         except DecodeError as exc:
             self._drop(f"decode:{topic}", str(exc))
+
+    def _handle_peer(self, source: int, topic: str, payload: bytes) -> None:
+        """A publication of robot ``source`` in range (``DecodeError`` on bad input)."""
+        if topic == "tx":
+            self._handle_tx(payload)
+        elif topic == "block":
+            self._handle_block(source, payload)
+        elif topic == "head":
+            self._handle_head(source, payload)
+        elif topic == "posegraph":
+            self._handle_chunk(payload)
+        else:
+            self._drop(f"unexpected_topic:{topic}")
+
+    def _hold(self, delivery: tuple[Any, ...]) -> None:
+        """Keep ``delivery`` for the ``delay`` fault in force (``node.ingress``)."""
+        if self._held.hold(self.now, self.ingress_delay_s, delivery):
+            self.counters["ingress_delayed"] += 1
+        else:
+            self._drop("ingress_delay_overflow")
+
+    def _release_held(self) -> None:
+        """Handle the held deliveries that are due, in arrival order."""
+        for delivery in self._held.due(self.now):
+            kind = delivery[0]
+            if kind == "sample":
+                _, source, topic, payload = delivery
+                try:
+                    self._handle_peer(source, topic, payload)
+                except DecodeError as exc:
+                    self._drop(f"decode:{topic}", str(exc))
+            elif kind == "reply":
+                self._handle_reply(delivery[1], delivery[2])
+            else:
+                self._handle_reply_done(delivery[1])
 
     def handle_query(self, key: str, payload: bytes) -> list[bytes]:
         """Answer a query on our ``chain`` (sync) or ``state`` (status JSON) queryable."""
@@ -287,6 +319,12 @@ class NodeRuntime:
 
     def handle_reply(self, tag: str, payload: bytes) -> None:
         """One reply to our request ``tag`` (``sync:<peer>``)."""
+        if self.ingress_delay_s > 0 or self._held:
+            self._hold(("reply", tag, payload))
+        else:
+            self._handle_reply(tag, payload)
+
+    def _handle_reply(self, tag: str, payload: bytes) -> None:
         kind, _, peer_text = tag.partition(":")
         if kind != "sync" or not peer_text.isdigit():
             self._drop("reply:unknown_tag")
@@ -309,6 +347,12 @@ class NodeRuntime:
 
     def handle_reply_done(self, tag: str) -> None:
         """The reply stream of ``tag`` ended (or timed out)."""
+        if self.ingress_delay_s > 0 or self._held:
+            self._hold(("done", tag))
+        else:
+            self._handle_reply_done(tag)
+
+    def _handle_reply_done(self, tag: str) -> None:
         kind, _, peer_text = tag.partition(":")
         if kind == "sync" and peer_text.isdigit():
             self._sync_pending.discard(int(peer_text))
@@ -337,6 +381,8 @@ class NodeRuntime:
                 return
             self.now = msg.t
             self.clock_seen = True
+            if self._held:
+                self._release_held()
             self._tick()
         elif topic == "proximity":
             msg = decode_broadcast(payload)
@@ -363,6 +409,7 @@ class NodeRuntime:
             self._drop("decode:control", "unknown command")
 
     def _set_neighbours(self, graph: ProximityGraph) -> None:
+        self.ingress_delay_s = graph.delay_s
         me = self.robot
         neighbours = frozenset(
             b if a == me else a for a, b in graph.edges if me in (a, b) and a != b

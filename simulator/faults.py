@@ -20,7 +20,8 @@ Actions and their keys:
 - ``partition`` ``groups = [[...], ...]``: links between robots of different groups are cut,
   regardless of range; every robot is in exactly one group.
 - ``drop`` ``share = 0.2``: that share of node-to-node messages is lost (``0`` stops dropping).
-- ``delay`` ``delay_s = 2.0``: node-to-node messages arrive that much later (``0`` stops).
+- ``delay`` ``delay_s = 2.0``: node-to-node messages arrive that much later (``0`` stops;
+  at most an hour).
 - ``heal``: ends the partition, the drop and the delay (killed nodes stay down until restarted).
 
 Events at the same time apply in file order. ``FaultSchedule.state_at(t)`` folds every event with
@@ -49,6 +50,7 @@ _KEYS: dict[str, frozenset[str]] = {
 }
 MAX_EVENTS = 10_000
 MAX_ROBOT = 0xFFFF
+MAX_DELAY_S = 3600.0  # node.messages.MAX_DELAY_S: proximity graphs carry it
 
 
 class FaultError(ScenarioError):
@@ -93,8 +95,8 @@ class FaultEvent:
             raise FaultError("key 'share' must be a number in [0, 1)")
         if self.share and self.action != "drop":
             raise FaultError(f"key 'share' is not used by {self.action}")
-        if not (math.isfinite(self.delay_s) and self.delay_s >= 0):
-            raise FaultError("key 'delay_s' must be a finite number >= 0")
+        if not (math.isfinite(self.delay_s) and 0 <= self.delay_s <= MAX_DELAY_S):
+            raise FaultError(f"key 'delay_s' must be a number in [0, {MAX_DELAY_S:g}]")
         if self.delay_s and self.action != "delay":
             raise FaultError(f"key 'delay_s' is not used by {self.action}")
 

@@ -20,7 +20,9 @@ Faults (``simulator.faults``): while a partition is in force, pairs of robots in
 groups are out of range whatever their distance (no proximity edge, no rendezvous). With
 ``link_loss`` (the process swarm's model of ``drop``), every proximity edge is also left out with
 the drop share, drawn again every ``proximity_period_s`` from its own seeded generator; the
-in-memory bus drops single deliveries instead. Delay is not the simulator's.
+in-memory bus drops single deliveries instead. With ``link_delay`` (the process swarm's model of
+``delay``), every proximity graph carries the delay in force, which each node applies to what
+it receives (``node.ingress``); the in-memory bus holds deliveries itself instead.
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ class Simulation:
         seed: int | None = None,
         faults: FaultSchedule | None = None,
         link_loss: bool = False,
+        link_delay: bool = False,
     ) -> None:
         self.scenario = sc = scenario if scenario is not None else default_scenario()
         self.seed = sc.seed if seed is None else seed
@@ -92,6 +95,8 @@ class Simulation:
         self.fault_state = FaultState()
         self._next_fault = 0
         self._link_loss = link_loss
+        self._link_delay = link_delay
+        self._last_delay_s = 0.0
         self._loss_rng = np.random.Generator(np.random.PCG64(root.spawn(1)[0]))
         self._lost: frozenset[tuple[int, int]] = frozenset()
 
@@ -160,9 +165,15 @@ class Simulation:
             out.extend(GroundTruth(t, i, world.pose(i), None) for i in range(world.n))
         pairs = self._faulted(in_range_pairs(world.x, world.y, sc.comm_range), t, k)
         edges = tuple(e for e in pairs if e not in self._lost) if self._lost else tuple(pairs)
-        if edges != self._last_proximity or k - self._last_proximity_step >= self._proximity_every:
-            out.append(ProximityGraph(t, edges))
+        delay_s = self.fault_state.delay_s if self._link_delay else 0.0
+        if (
+            edges != self._last_proximity
+            or delay_s != self._last_delay_s
+            or k - self._last_proximity_step >= self._proximity_every
+        ):
+            out.append(ProximityGraph(t, edges, delay_s))
             self._last_proximity = edges
+            self._last_delay_s = delay_s
             self._last_proximity_step = k
         if pairs:
             out.extend(fe.rendezvous(t, pairs))

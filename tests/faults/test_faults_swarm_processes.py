@@ -1,5 +1,6 @@
 """Faults on real processes: `bftslam swarm --faults` SIGKILLs a node process, restarts it from
-its data directory, partitions the swarm through the simulator's proximity graph and heals it.
+its data directory, delays every node-to-node message, partitions the swarm through the
+simulator's proximity graph and heals it.
 Real Zenoh on loopback (explicit endpoints, no multicast scouting, as the launcher does)."""
 
 import json
@@ -30,6 +31,15 @@ robots = [2]
 t = 80.0
 action = "restart"
 robots = [2]
+
+[[fault]]
+t = 95.0
+action = "delay"
+delay_s = 3.0
+
+[[fault]]
+t = 115.0
+action = "heal"
 
 [[fault]]
 t = 130.0
@@ -100,10 +110,19 @@ def test_a_sigkilled_node_restarts_from_its_store_without_losing_a_block(faulted
     assert len(starts) == 2 and "at height 0" not in starts[1]
 
 
-def test_the_swarm_reconverges_after_the_partition_heals(faulted_run):
+def test_node_processes_hold_peer_messages_while_the_delay_is_in_force(faulted_run):
+    _, summary = faulted_run
+    delay = next(e for e in summary["faults"]["injected"] if e["action"] == "delay")
+    assert delay["t"] == 95.0 and delay["delay_s"] == 3.0
+    assert summary["dropped"]["ingress_delayed"] > 0
+    assert "dropped:ingress_delay_overflow" not in summary["dropped"]
+
+
+def test_the_swarm_reconverges_after_the_delay_and_the_partition_heal(faulted_run):
     out, summary = faulted_run
     faults = summary["faults"]
-    assert faults["heals"][0]["converged_t"] is not None
+    assert len(faults["heals"]) == 2
+    assert all(heal["converged_t"] is not None for heal in faults["heals"])
     assert faults["converged"] and faults["state_roots_agree"]
     assert summary["chain"]["heads_agree"] and summary["chain"]["state_roots_agree"]
     assert faults["loop_closures"]["dropped_without_reorg"] == 0
