@@ -48,6 +48,32 @@ def se2_between(a: Pose2, b: Pose2) -> Pose2:
     return se2_compose(se2_inverse(a), b)
 
 
+def se2_exp(twist: Pose2) -> Pose2:
+    """The pose reached by the constant twist ``(vx, vy, w)`` in unit time.
+
+    ``t = V(w) v`` with ``V = [[sin w / w, -(1 - cos w) / w], [(1 - cos w) / w, sin w / w]]``
+    (Sola et al., "A micro Lie theory", 2018, eq. 156); ``V = I`` for ``w -> 0``.
+    """
+    vx, vy, w = twist
+    if abs(w) < 1e-9:
+        a, b = 1.0 - w * w / 6.0, w / 2.0
+    else:
+        a, b = math.sin(w) / w, (1.0 - math.cos(w)) / w
+    return (a * vx - b * vy, b * vx + a * vy, wrap_angle(w))
+
+
+def se2_log(pose: Pose2) -> Pose2:
+    """The twist ``(vx, vy, w)`` with ``se2_exp(twist) == pose`` and ``w`` in ``(-pi, pi]``."""
+    x, y, w = pose
+    w = wrap_angle(w)
+    if abs(w) < 1e-9:
+        a, b = 1.0 - w * w / 6.0, w / 2.0
+    else:
+        a, b = math.sin(w) / w, (1.0 - math.cos(w)) / w
+    det = a * a + b * b  # V^-1 = [[a, b], [-b, a]] / det
+    return ((a * x + b * y) / det, (-b * x + a * y) / det, w)
+
+
 def cycle_residual(t_ij: Pose2, t_jk: Pose2, t_ki: Pose2) -> Pose2:
     """Residual ``T_ij * T_jk * T_ki`` of a directed 3-cycle; the identity when consistent."""
     return se2_compose(se2_compose(t_ij, t_jk), t_ki)

@@ -16,7 +16,11 @@ Outputs: ``drain()`` returns the queued ``Publish`` and ``Request`` actions.
 Time is the simulator's clock (``ClockTick.t``, simulated seconds); block production, head
 announcements, status and optimisation are scheduled on it in ``_tick``. Messages from a peer
 are processed only while the latest proximity graph says the peer is in range (radio range in
-the field); the robot id in a gossip key is the publishing robot.
+the field); the robot id in a gossip key is the publishing robot. While a proximity graph carries
+a delay (the process swarm's ``delay`` fault), peer publications and sync replies are held that
+long first (``node.ingress``). Keyframes our sensor published while this node was down are
+bridged from the next one's dead-reckoned pose (``_bridge_odometry_gap``), and neighbours relay
+old pose-graph chunks to a node that lacks them even within their relay cooldown.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -32,6 +36,7 @@ from typing import Any, Literal
 import numpy as np
 
 from contracts import LoopClosureProposal, Status
+from contracts.se2 import se2_between, se2_compose, se2_exp, se2_inverse, se2_log
 from node import crypto
 from node.attacks import Attack, AttackContext, BlockPlan, Injection
 from node.block import Block
@@ -64,6 +69,12 @@ from node.wire import (
 )
 
 log = logging.getLogger("bftslam.node")
+
+BACKLOG_VERDICTS = ("nonce_too_far", "mempool_full")
+"""Mempool verdicts on our own transactions that mean "not yet": they wait in the backlog."""
+NOT_YET = "backlog_not_empty"
+MAX_BACKLOG = 100_000
+"""Own transactions kept waiting at most (a day of a robot's measurements)."""
 
 Mode = Literal["secured", "unsecured", "gnc"]
 MODES: tuple[Mode, ...] = ("secured", "unsecured", "gnc")
@@ -188,18 +199,23 @@ class NodeRuntime:
         self.pose_graph.add_robot(self.robot)
         self._own = _OwnOdometry()
         self._chunks: dict[int, dict[int, PoseGraphChunk]] = {}
-        self._relayed: dict[int, float] = {}
+        self._relayed: dict[int, tuple[float, int]] = {}  # owner -> (time, from)
         self._sync_pending: set[int] = set()
         self._schedule = _Schedule()
         self._estimate: MapEstimate | None = None
         self.latest_estimate_json: dict[str, Any] | None = None
         self._attack_memory: dict[str, Any] = {}  # the attack's scratch state (node.attacks)
         self._nonce = self.ledger.state.next_nonce(self.robot)
+        self._backlog: deque[Transaction] = deque()  # own txs the mempool cannot take yet
         if store is not None:
+            backlog = []
             for tx in store.load_mempool():
-                self.ledger.add_transaction(tx)
+                verdict = self.ledger.add_transaction(tx)
+                if verdict in BACKLOG_VERDICTS and tx.sender == self.robot:
+                    backlog.append(tx)
+            self._backlog.extend(sorted(backlog, key=lambda tx: tx.nonce))
             self._restore_own_odometry(store)
-        for tx in self.ledger.mempool_transactions():
+        for tx in (*self.ledger.mempool_transactions(), *self._backlog):
             if tx.sender == self.robot:
                 self._nonce = max(self._nonce, tx.nonce + 1)
 
@@ -365,8 +381,7 @@ class NodeRuntime:
         if self.config.pgo_on_finish:
             self._run_pgo(final=True)
         self._publish_status(full=True)
-        if self._store is not None:
-            self._store.save_mempool(self.ledger.mempool_transactions())
+        self._save_mempool()
 
     # -- swarm-wide topics -------------------------------------------------------------------------
 
@@ -450,6 +465,8 @@ class NodeRuntime:
             return
         if msg.keyframe == 0:
             return
+        if msg.keyframe - 1 not in self._own.entries and msg.keyframe > 1:
+            self._bridge_odometry_gap(msg)
         entry: OdometryEntry = (msg.odometry, msg.covariance)
         try:
             self.pose_graph.add_keyframe(self.robot, msg.keyframe, msg.odometry, msg.covariance)
@@ -460,6 +477,41 @@ class NodeRuntime:
         if self._store is not None:
             # Our own odometry exists nowhere else: persist it before anything is built on it.
             self._store.put_odometry(msg.keyframe, msg.odometry, msg.covariance)
+
+    def _bridge_odometry_gap(self, msg: KeyframeMsg) -> None:
+        """Fill the keyframes our sensor published while this node was down.
+
+        With our chain contiguous up to keyframe ``j < k - 1`` and keyframe ``k`` arriving,
+        the motion ``B = inv(P_j) * P_{k-1}``, ``P_{k-1} = P_k * inv(u_k)`` (``msg.pose`` is the
+        dead-reckoned pose, so the odometer's motion is known even though its keyframes were
+        not seen) is split into ``k - 1 - j`` equal steps ``Exp(Log(B) / m)``, each with
+        ``msg.covariance``: the map stays one chain instead of stopping at the gap forever.
+        """
+        own, robot = self._own, self.robot
+        last = max((kf for kf in own.entries if kf < msg.keyframe), default=0)
+        if self.pose_graph.num_keyframes(robot) != last + 1:
+            return  # our own chain has an older gap: nothing to bridge from
+        before_k = se2_compose(msg.pose, se2_inverse(msg.odometry))
+        motion = se2_between(self.pose_graph.dead_reckoning_pose(robot, last), before_k)
+        missing = msg.keyframe - 1 - last
+        vx, vy, w = se2_log(motion)
+        step = se2_exp((vx / missing, vy / missing, w / missing))
+        for keyframe in range(last + 1, msg.keyframe):
+            try:
+                self.pose_graph.add_keyframe(robot, keyframe, step, msg.covariance)
+            except ValueError as exc:
+                self._drop("sensor:bad_keyframe", str(exc))
+                return
+            own.entries[keyframe] = (step, msg.covariance)
+            if self._store is not None:
+                self._store.put_odometry(keyframe, step, msg.covariance)
+        self.counters["odometry_keyframes_bridged"] += missing
+        log.info(
+            "robot %d: bridged keyframes %d..%d missed while down",
+            robot,
+            last + 1,
+            msg.keyframe - 1,
+        )
 
     def _restore_own_odometry(self, store: BlockStore) -> None:
         """Reload our own signed chunks and keyframes after a restart.
@@ -503,21 +555,56 @@ class NodeRuntime:
         tx = self._submit(proposal)
         if tx is None:
             return
-        if self._store is not None:
-            self._store.save_mempool(self.ledger.mempool_transactions())
+        self._save_mempool()
         if self.config.attack is not None:
             self._inject(self.config.attack.after_transaction(tx, self._attack_context()))
 
     def _submit(self, proposal: LoopClosureProposal) -> Transaction | None:
-        """Sign ``proposal`` with the next nonce, admit it and gossip it (not persisted)."""
+        """Sign ``proposal`` with the next nonce, admit it and gossip it (not persisted).
+
+        When the mempool cannot take it yet (a stalled chain keeps our nonces more than the
+        ledger's window ahead, or the mempool is full) it waits in our backlog, in nonce order,
+        and goes out as the chain moves on (``_drain_backlog``): our own measurements exist
+        nowhere else.
+        """
+        self._drain_backlog()
         tx = make_proposal_tx(self.genesis, self._seed, self.robot, self._nonce, proposal)
-        verdict = self.ledger.add_transaction(tx)
-        if verdict != "accepted":
+        verdict = self.ledger.add_transaction(tx) if not self._backlog else NOT_YET
+        if verdict in (NOT_YET, *BACKLOG_VERDICTS):
+            if len(self._backlog) >= MAX_BACKLOG:
+                self._drop("own_tx:backlog_full")
+                return None
+            self._backlog.append(tx)
+            self.counters["own_tx_backlogged"] += 1
+        elif verdict != "accepted":
             self._drop(f"own_tx:{verdict}")
             return None
+        else:
+            self._publish("tx", tx.encode())
         self._nonce += 1
-        self._publish("tx", tx.encode())
         return tx
+
+    def _drain_backlog(self) -> bool:
+        """Admit and gossip backlogged own transactions while the ledger takes them."""
+        moved = False
+        backlog = self._backlog
+        while backlog:
+            tx = backlog[0]
+            verdict = self.ledger.add_transaction(tx)
+            if verdict in BACKLOG_VERDICTS:
+                break
+            backlog.popleft()
+            moved = True
+            if verdict == "accepted":
+                self._publish("tx", tx.encode())
+            elif verdict != "duplicate":
+                self._drop(f"own_tx:{verdict}")
+        return moved
+
+    def _save_mempool(self) -> None:
+        """Persist the mempool and our backlog (own transactions survive a kill -9)."""
+        if self._store is not None:
+            self._store.save_mempool([*self.ledger.mempool_transactions(), *self._backlog])
 
     # -- attacks (node.attacks: a Byzantine node's hooks) ------------------------------------------
 
@@ -538,8 +625,8 @@ class NodeRuntime:
         """Sign and send an attack's proposals, publish its raw payloads."""
         for proposal in injection.proposals:
             self._submit(proposal)
-        if injection.proposals and self._store is not None:
-            self._store.save_mempool(self.ledger.mempool_transactions())
+        if injection.proposals:
+            self._save_mempool()
         for topic, payload in injection.payloads:
             self._publish(topic, payload)
 
@@ -550,8 +637,7 @@ class NodeRuntime:
         verdict = self.ledger.add_transaction(tx)
         if verdict == "accepted":
             self.counters["tx_accepted"] += 1
-            if self._store is not None:
-                self._store.save_mempool(self.ledger.mempool_transactions())
+            self._save_mempool()
             self._publish("tx", payload)  # relay to our own neighbours
         elif verdict != "duplicate":
             self._drop(f"tx:{verdict}")
@@ -685,14 +771,22 @@ class NodeRuntime:
             theirs = peer_counts.get(owner, 1)
             if theirs >= have:
                 continue
-            # A publication reaches every neighbour at once, so the cooldown is per owner.
+            # A publication reaches every neighbour at once, so the cooldown is per owner: it
+            # spares what the last relay sent (chunks ending beyond its ``theirs``) but not
+            # older chunks a further-behind neighbour lacks (a restarted node, say).
             last = self._relayed.get(owner)
-            if last is not None and self.now - last < self.config.relay_cooldown_s:
-                continue
-            self._relayed[owner] = self.now
+            sent_above: int | None = None
+            if last is not None and self.now - last[0] < self.config.relay_cooldown_s:
+                if theirs >= last[1]:
+                    continue
+                sent_above = last[1]
+                self._relayed[owner] = (last[0], theirs)
+            else:
+                self._relayed[owner] = (self.now, theirs)
             for first in sorted(chunks):
                 chunk = chunks[first]
-                if first + len(chunk.entries) > theirs:
+                end = first + len(chunk.entries)
+                if end > theirs and (sent_above is None or end <= sent_above):
                     self._publish("posegraph", chunk.encode())
                     self.counters["posegraph_relayed"] += 1
 
@@ -701,6 +795,8 @@ class NodeRuntime:
     def _tick(self) -> None:
         if self.finished:
             return
+        if self._backlog and self._drain_backlog():
+            self._save_mempool()
         self._maybe_produce_block()
         s, c = self._schedule, self.config
         if self.now >= s.next_posegraph:

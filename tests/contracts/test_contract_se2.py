@@ -12,7 +12,9 @@ from contracts.se2 import (
     mahalanobis_squared,
     se2_between,
     se2_compose,
+    se2_exp,
     se2_inverse,
+    se2_log,
     wrap_angle,
 )
 
@@ -83,3 +85,24 @@ def test_cycle_covariance_matches_monte_carlo():
 def test_mahalanobis_of_unit_covariance_is_squared_norm():
     assert abs(mahalanobis_squared((1.0, 2.0, 3.0), (1, 0, 0, 0, 1, 0, 0, 0, 1)) - 14.0) < 1e-12
     assert mahalanobis_squared((1.0, 0.0, 0.0), (0, 0, 0, 0, 0, 0, 0, 0, 0)) is None
+
+
+@given(pose)
+def test_log_inverts_exp(a):
+    assert close(se2_exp(se2_log(a)), a, 1e-7)
+
+
+@given(pose, st.integers(1, 40))
+def test_equal_steps_of_the_log_compose_to_the_pose(a, steps):
+    vx, vy, w = se2_log(a)
+    step = se2_exp((vx / steps, vy / steps, w / steps))
+    out = IDENTITY
+    for _ in range(steps):
+        out = se2_compose(out, step)
+    assert close(out, a, 1e-6)
+
+
+def test_exp_of_a_pure_turn_and_a_quarter_arc():
+    assert close(se2_exp((0.0, 0.0, 1.0)), (0.0, 0.0, 1.0))
+    # A quarter circle of radius 1 (speed pi/2, turn pi/2) ends at (1, 1) facing +y.
+    assert close(se2_exp((math.pi / 2, 0.0, math.pi / 2)), (1.0, 1.0, math.pi / 2))
