@@ -43,6 +43,7 @@ from node.store import BlockStore
 from node.transport.base import Transport
 from node.transport.memory import MemoryBus, MemoryTransport
 from simulator.faults import FaultEvent, FaultSchedule, FaultState
+from simulator.keyframe_log import serve_keyframe_log
 from simulator.publishing import key_for
 from simulator.scenario import Scenario
 from simulator.simulation import Simulation
@@ -400,6 +401,7 @@ def run_in_process(
         else:
             sim = Simulation(spec.scenario, seed=spec.seed, faults=schedule)
             steps = _stepped(sim, keys, duration)
+        serve_keyframe_log(publisher, keys, sim, lambda: clock[0])
         next_progress = 0.0
         for t, batch in steps:
             clock[0] = t

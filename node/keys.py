@@ -40,6 +40,7 @@ ROBOT_TOPICS = (
     "status",
     "chain",
     "state",
+    "keyframes",
 )
 SWARM_TOPICS = ("clock", "proximity", "groundtruth", "run", "control")
 

@@ -452,6 +452,31 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
 }
 
 
+MAX_KEYFRAME_REQUEST_BYTES = 64
+
+
+def encode_keyframe_request(first: int) -> bytes:
+    """A node's request to its sensor's log for its keyframes from ``first`` on
+    (``simulator.keyframe_log``)."""
+    return json.dumps({"from": first}, separators=(",", ":")).encode()
+
+
+def decode_keyframe_request(payload: bytes) -> int:
+    """The first keyframe asked for; ``DecodeError`` with a one-line reason."""
+    if len(payload) > MAX_KEYFRAME_REQUEST_BYTES:
+        raise DecodeError("keyframe request: oversized")
+    try:
+        data = json.loads(payload)
+    except (ValueError, RecursionError):
+        raise DecodeError("keyframe request: invalid JSON") from None
+    if not isinstance(data, dict) or set(data) != {"from"}:
+        raise DecodeError('keyframe request: must be {"from": K}')
+    first = data["from"]
+    if isinstance(first, bool) or not isinstance(first, int) or not 0 <= first < 2**32:
+        raise DecodeError("keyframe request: from must be an integer in 0..2**32-1")
+    return first
+
+
 def encode_message(msg: Message) -> bytes:
     """Return the wire form: compact UTF-8 JSON ``{"type": ..., "v": 1, **fields}``."""
     body: dict[str, Any] = {"type": msg.TYPE, "v": WIRE_VERSION}

@@ -19,7 +19,8 @@ are processed only while the latest proximity graph says the peer is in range (r
 the field); the robot id in a gossip key is the publishing robot. While a proximity graph carries
 a delay (the process swarm's ``delay`` fault), peer publications and sync replies are held that
 long first (``node.ingress``). Keyframes our sensor published while this node was down are
-bridged from the next one's dead-reckoned pose (``_bridge_odometry_gap``), and neighbours relay
+fetched from the sensor's log (``simulator.keyframe_log``), or bridged from the next one's
+dead-reckoned pose when nobody answers (``_bridge_odometry_gaps``), and neighbours relay
 old pose-graph chunks to a node that lacks them even within their relay cooldown.
 """
 
@@ -36,7 +37,7 @@ from typing import Any, Literal
 import numpy as np
 
 from contracts import LoopClosureProposal, Status
-from contracts.se2 import se2_between, se2_compose, se2_exp, se2_inverse, se2_log
+from contracts.se2 import Pose2, se2_between, se2_compose, se2_exp, se2_inverse, se2_log
 from node import crypto
 from node.attacks import Attack, AttackContext, BlockPlan, Injection
 from node.block import Block
@@ -55,6 +56,7 @@ from node.messages import (
     ProximityGraph,
     SceneObservation,
     decode_message,
+    encode_keyframe_request,
 )
 from node.store import BlockStore
 from node.transaction import Transaction, make_proposal_tx
@@ -200,6 +202,9 @@ class NodeRuntime:
         self._own = _OwnOdometry()
         self._chunks: dict[int, dict[int, PoseGraphChunk]] = {}
         self._relayed: dict[int, tuple[float, int]] = {}  # owner -> (time, from)
+        self._gap_anchors: dict[int, Pose2] = {}  # own keyframe after a gap -> its pose
+        self._keyframes_asked = False
+        self._keyframes_got = 0
         self._sync_pending: set[int] = set()
         self._schedule = _Schedule()
         self._estimate: MapEstimate | None = None
@@ -215,6 +220,8 @@ class NodeRuntime:
                     backlog.append(tx)
             self._backlog.extend(sorted(backlog, key=lambda tx: tx.nonce))
             self._restore_own_odometry(store)
+            if self.pose_graph.num_pending(self.robot) > 0:
+                self._request_missed_keyframes()  # a gap left by an earlier crash
         for tx in (*self.ledger.mempool_transactions(), *self._backlog):
             if tx.sender == self.robot:
                 self._nonce = max(self._nonce, tx.nonce + 1)
@@ -342,6 +349,9 @@ class NodeRuntime:
 
     def _handle_reply(self, tag: str, payload: bytes) -> None:
         kind, _, peer_text = tag.partition(":")
+        if kind == "keyframes":
+            self._handle_logged_keyframe(payload)
+            return
         if kind != "sync" or not peer_text.isdigit():
             self._drop("reply:unknown_tag")
             return
@@ -370,6 +380,9 @@ class NodeRuntime:
 
     def _handle_reply_done(self, tag: str) -> None:
         kind, _, peer_text = tag.partition(":")
+        if kind == "keyframes":
+            self._logged_keyframes_done()
+            return
         if kind == "sync" and peer_text.isdigit():
             self._sync_pending.discard(int(peer_text))
 
@@ -459,14 +472,13 @@ class NodeRuntime:
         else:
             self._drop("sensor:unexpected_type")
 
-    def _on_keyframe(self, msg: KeyframeMsg) -> None:
+    def _on_keyframe(self, msg: KeyframeMsg, from_log: bool = False) -> None:
         if msg.robot != self.robot:
             self._drop("sensor:wrong_robot")
             return
         if msg.keyframe == 0:
             return
-        if msg.keyframe - 1 not in self._own.entries and msg.keyframe > 1:
-            self._bridge_odometry_gap(msg)
+        gap = msg.keyframe > 1 and msg.keyframe - 1 not in self._own.entries
         entry: OdometryEntry = (msg.odometry, msg.covariance)
         try:
             self.pose_graph.add_keyframe(self.robot, msg.keyframe, msg.odometry, msg.covariance)
@@ -477,41 +489,79 @@ class NodeRuntime:
         if self._store is not None:
             # Our own odometry exists nowhere else: persist it before anything is built on it.
             self._store.put_odometry(msg.keyframe, msg.odometry, msg.covariance)
+        if gap and not from_log:
+            # Keyframes published while we were down: ask our sensor's log for them.
+            self._gap_anchors[msg.keyframe] = msg.pose
+            self._request_missed_keyframes()
 
-    def _bridge_odometry_gap(self, msg: KeyframeMsg) -> None:
-        """Fill the keyframes our sensor published while this node was down.
+    # -- own keyframes missed while down (simulator.keyframe_log) ----------------------------------
 
-        With our chain contiguous up to keyframe ``j < k - 1`` and keyframe ``k`` arriving,
-        the motion ``B = inv(P_j) * P_{k-1}``, ``P_{k-1} = P_k * inv(u_k)`` (``msg.pose`` is the
-        dead-reckoned pose, so the odometer's motion is known even though its keyframes were
-        not seen) is split into ``k - 1 - j`` equal steps ``Exp(Log(B) / m)``, each with
-        ``msg.covariance``: the map stays one chain instead of stopping at the gap forever.
+    def _request_missed_keyframes(self) -> None:
+        """Ask ``robot/<us>/keyframes`` for our keyframes from the end of our contiguous chain."""
+        if self._keyframes_asked or self.finished:
+            return
+        self._keyframes_asked, self._keyframes_got = True, 0
+        first = self.pose_graph.num_keyframes(self.robot)
+        key = self.keys.robot(self.robot, "keyframes")
+        self.outbox.append(Request(key, encode_keyframe_request(first), "keyframes:log"))
+        self.counters["keyframe_requests"] += 1
+
+    def _handle_logged_keyframe(self, payload: bytes) -> None:
+        try:
+            msg = decode_message(payload)
+        except DecodeError as exc:
+            self._drop("keyframes:decode", str(exc))
+            return
+        if not isinstance(msg, KeyframeMsg) or msg.robot != self.robot:
+            self._drop("keyframes:unexpected")
+            return
+        if msg.keyframe == 0 or msg.keyframe in self._own.entries:
+            return
+        self._keyframes_got += 1
+        self.counters["keyframes_recovered"] += 1
+        self._on_keyframe(msg, from_log=True)
+
+    def _logged_keyframes_done(self) -> None:
+        """The log's reply ended: ask for more while it gives some, else bridge what is left."""
+        self._keyframes_asked = False
+        if self.pose_graph.num_pending(self.robot) == 0:
+            self._gap_anchors.clear()
+            return
+        if self._keyframes_got > 0:
+            self._request_missed_keyframes()  # a capped reply: the rest follows
+        else:
+            self._bridge_odometry_gaps()
+
+    def _bridge_odometry_gaps(self) -> None:
+        """Fill, with a guess, the keyframes nobody could give us back (no sensor log).
+
+        With our chain contiguous up to keyframe ``j`` and keyframe ``k > j + 1`` received
+        with its dead-reckoned pose ``P_k`` (the odometer's motion is known though its
+        keyframes were not seen), the motion ``B = inv(P_j) * P_k * inv(u_k)`` is split into
+        ``k - 1 - j`` equal steps ``Exp(Log(B) / m)``, each with ``u_k``'s covariance: the map
+        stays one chain instead of stopping at the gap forever.
         """
-        own, robot = self._own, self.robot
-        last = max((kf for kf in own.entries if kf < msg.keyframe), default=0)
-        if self.pose_graph.num_keyframes(robot) != last + 1:
-            return  # our own chain has an older gap: nothing to bridge from
-        before_k = se2_compose(msg.pose, se2_inverse(msg.odometry))
-        motion = se2_between(self.pose_graph.dead_reckoning_pose(robot, last), before_k)
-        missing = msg.keyframe - 1 - last
-        vx, vy, w = se2_log(motion)
-        step = se2_exp((vx / missing, vy / missing, w / missing))
-        for keyframe in range(last + 1, msg.keyframe):
-            try:
-                self.pose_graph.add_keyframe(robot, keyframe, step, msg.covariance)
-            except ValueError as exc:
-                self._drop("sensor:bad_keyframe", str(exc))
+        own, robot, graph = self._own, self.robot, self.pose_graph
+        while graph.num_pending(robot) > 0:
+            last = graph.num_keyframes(robot) - 1
+            anchors = [kf for kf in self._gap_anchors if kf > last + 1]
+            if not anchors or last + 1 in own.entries:
+                self.counters["odometry_gaps_unbridged"] += 1
                 return
-            own.entries[keyframe] = (step, msg.covariance)
-            if self._store is not None:
-                self._store.put_odometry(keyframe, step, msg.covariance)
-        self.counters["odometry_keyframes_bridged"] += missing
-        log.info(
-            "robot %d: bridged keyframes %d..%d missed while down",
-            robot,
-            last + 1,
-            msg.keyframe - 1,
-        )
+            k = min(anchors)
+            odometry, covariance = own.entries[k]
+            before_k = se2_compose(self._gap_anchors.pop(k), se2_inverse(odometry))
+            motion = se2_between(graph.dead_reckoning_pose(robot, last), before_k)
+            missing = k - 1 - last
+            vx, vy, w = se2_log(motion)
+            step = se2_exp((vx / missing, vy / missing, w / missing))
+            for keyframe in range(last + 1, k):
+                graph.add_keyframe(robot, keyframe, step, covariance)
+                own.entries[keyframe] = (step, covariance)
+                if self._store is not None:
+                    self._store.put_odometry(keyframe, step, covariance)
+            self.counters["odometry_keyframes_bridged"] += missing
+            log.info("robot %d: bridged keyframes %d..%d (no sensor log)", robot, last + 1, k - 1)
 
     def _restore_own_odometry(self, store: BlockStore) -> None:
         """Reload our own signed chunks and keyframes after a restart.

@@ -35,6 +35,7 @@ from contracts.se2 import Pose2
 from node.messages import (
     ClockTick,
     GroundTruth,
+    KeyframeMsg,
     LoopClosureMeasurement,
     Message,
     ProximityGraph,
@@ -57,7 +58,8 @@ class Simulation:
     Attributes: ``t`` (s), ``steps``; ``true_initial_poses`` (tuple of ``n_robots`` world
     poses); ``keyframe_ground_truth`` (``robot -> keyframe -> world pose``);
     ``keyframe_odometry`` (``robot -> keyframe -> dead-reckoned pose in the robot's frame``);
-    ``loop_closures`` (every measurement emitted so far).
+    ``loop_closures`` (every measurement emitted so far); ``keyframe_log`` (``robot -> every
+    KeyframeMsg published``, keyframe ``k`` at index ``k``: ``simulator.keyframe_log``).
     """
 
     def __init__(
@@ -99,6 +101,7 @@ class Simulation:
         self._last_delay_s = 0.0
         self._loss_rng = np.random.Generator(np.random.PCG64(root.spawn(1)[0]))
         self._lost: frozenset[tuple[int, int]] = frozenset()
+        self.keyframe_log: dict[int, list[KeyframeMsg]] = {i: [] for i in range(n)}
 
     # -- views ---------------------------------------------------------------------------------
 
@@ -160,7 +163,9 @@ class Simulation:
         for i in range(world.n):
             odometer, turned = world.odometer[i], world.turned[i]
             if first or fe.keyframe_due(i, odometer, turned):
-                out.extend(fe.take_keyframe(i, t, world.pose(i), odometer, turned))
+                taken = fe.take_keyframe(i, t, world.pose(i), odometer, turned)
+                self.keyframe_log[i].append(taken[0])  # type: ignore[arg-type]
+                out.extend(taken)
         if self._gt_every and k % self._gt_every == 0:
             out.extend(GroundTruth(t, i, world.pose(i), None) for i in range(world.n))
         pairs = self._faulted(in_range_pairs(world.x, world.y, sc.comm_range), t, k)

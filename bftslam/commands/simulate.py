@@ -26,6 +26,7 @@ from node.messages import encode_message
 from node.transport.zenoh_adapter import ZenohTransport
 from simulator.errors import ScenarioError
 from simulator.faults import FaultSchedule, load_faults
+from simulator.keyframe_log import serve_keyframe_log
 from simulator.publishing import key_for
 from simulator.scenario import Scenario, load_scenario
 from simulator.simulation import Simulation
@@ -175,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
         if info is not None:
             publish_run_info(transport, keys, info, scenario, args)
         sim = Simulation(scenario, seed=args.seed, faults=faults, link_loss=True, link_delay=True)
+        serve_keyframe_log(transport, keys, sim, lambda: sim.t)
         start = time.monotonic()
         while sim.t < end and not stop.is_set():
             if args.speed > 0:

@@ -1,10 +1,28 @@
 """A node down for 300 simulated seconds gets its map back: neighbours relay every robot's old
-pose-graph chunks to it (not only the newest), and it bridges the keyframes its sensor published
-while it was down, so its own odometry chain goes on and reaches the others."""
+pose-graph chunks to it (not only the newest), and it fetches the keyframes its sensor published
+while it was down from the sensor's log (or, with no log to ask, bridges them from its dead
+reckoning), so its own odometry chain goes on and reaches the others."""
+
+import json
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from contracts.se2 import se2_between
+from contracts.se2 import se2_between, se2_compose
+from node import crypto
+from node.errors import DecodeError
+from node.genesis import make_dev_genesis
+from node.keys import Keys
+from node.messages import (
+    KeyframeMsg,
+    decode_keyframe_request,
+    decode_message,
+    encode_keyframe_request,
+    encode_message,
+)
+from node.runtime import NodeConfig, NodeRuntime, Request
+from simulator.keyframe_log import MAX_REPLY_KEYFRAMES, answer
 from tests.faults.test_faults_inprocess import run
 
 KILLED = 3
@@ -29,19 +47,85 @@ def test_every_node_holds_every_robots_whole_chain_again(restarted):
         assert all(node.pose_graph.num_pending(r) == 0 for r in own)
 
 
-def test_the_restarted_node_bridges_its_gap_with_its_dead_reckoning(restarted):
+def test_the_restarted_node_fetches_the_keyframes_it_missed_from_its_sensor_log(restarted):
     node = restarted.nodes[KILLED]
-    bridged = node.counters["odometry_keyframes_bridged"]
-    assert bridged > 50  # five minutes of keyframes
+    assert node.counters["keyframe_requests"] >= 1
+    assert node.counters["keyframes_recovered"] > 50  # five minutes of keyframes
+    assert node.counters["odometry_keyframes_bridged"] == 0
     odometry = restarted.simulation.keyframe_odometry[KILLED]
     count = node.pose_graph.num_keyframes(KILLED)
-    off = [
-        kf
+    assert count == len(odometry)
+    worst = max(
+        max(map(abs, se2_between(odometry[kf], node.pose_graph.dead_reckoning_pose(KILLED, kf))))
         for kf in range(count)
-        if max(map(abs, se2_between(odometry[kf], node.pose_graph.dead_reckoning_pose(KILLED, kf))))
-        > 1e-6
-    ]
-    # Only interpolated keyframes differ from the odometer, and after the gap the chain is the
-    # odometer's again: the bridge carries exactly the motion made while the node was down.
-    assert off and max(off) - min(off) < bridged
-    assert count - 1 not in off
+    )
+    assert worst < 1e-9  # the node's chain is its odometer's, keyframe for keyframe
+
+
+def keyframe(robot, k, pose, odometry):
+    cov = (1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-5)
+    return KeyframeMsg(robot, k, float(k), pose, odometry, cov)
+
+
+def test_without_a_sensor_log_the_gap_is_bridged_from_the_dead_reckoning():
+    genesis = make_dev_genesis(2, swarm="g")
+    keys = Keys("g")
+    node = NodeRuntime(NodeConfig(robot=0, pgo_interval_s=1e9), genesis, crypto.dev_key(0))
+    step = (0.5, 0.0, 0.1)
+    poses = [(0.0, 0.0, 0.0)]
+    for _ in range(30):
+        poses.append(se2_compose(poses[-1], step))
+    seen = [*range(1, 6), *range(20, 31)]  # keyframes 6..19 published while the node was down
+    for k in seen:
+        node.handle(keys.robot(0, "sensor"), encode_message(keyframe(0, k, poses[k], step)))
+    (request,) = [a for a in node.drain() if isinstance(a, Request)]
+    assert request.key == keys.robot(0, "keyframes") and json.loads(request.payload) == {"from": 6}
+    assert node.pose_graph.num_keyframes(0) == 6 and node.pose_graph.num_pending(0) == 11
+    node.handle_reply_done(request.tag)  # nobody answered
+    assert node.counters["odometry_keyframes_bridged"] == 14
+    assert node.pose_graph.num_keyframes(0) == 31 and node.pose_graph.num_pending(0) == 0
+    for k in range(31):  # a constant-twist path: the bridge is exact here
+        got = node.pose_graph.dead_reckoning_pose(0, k)
+        assert max(map(abs, se2_between(poses[k], got))) < 1e-9
+
+
+def test_a_capped_log_reply_is_followed_by_a_request_for_the_rest():
+    genesis = make_dev_genesis(2, swarm="g")
+    keys = Keys("g")
+    node = NodeRuntime(NodeConfig(robot=0, pgo_interval_s=1e9), genesis, crypto.dev_key(0))
+    step = (0.5, 0.0, 0.0)
+    pose = lambda k: (0.5 * k, 0.0, 0.0)  # noqa: E731
+    node.handle(keys.robot(0, "sensor"), encode_message(keyframe(0, 1, pose(1), step)))
+    node.handle(keys.robot(0, "sensor"), encode_message(keyframe(0, 9, pose(9), step)))
+    (first,) = [a for a in node.drain() if isinstance(a, Request)]
+    for k in (2, 3, 4):  # the log gives part of the gap
+        node.handle_reply(first.tag, encode_message(keyframe(0, k, pose(k), step)))
+    node.handle_reply(first.tag, b"not a keyframe")
+    node.handle_reply_done(first.tag)
+    (again,) = [a for a in node.drain() if isinstance(a, Request)]
+    assert json.loads(again.payload) == {"from": 5}
+    assert node.counters["dropped:keyframes:decode"] == 1
+    for k in range(5, 9):
+        node.handle_reply(again.tag, encode_message(keyframe(0, k, pose(k), step)))
+    node.handle_reply_done(again.tag)
+    assert node.pose_graph.num_keyframes(0) == 10 and node.counters["keyframes_recovered"] == 7
+    assert not [a for a in node.drain() if isinstance(a, Request)]
+
+
+def test_the_keyframe_log_answers_in_order_up_to_now_and_refuses_bad_requests():
+    log = [keyframe(0, k, (0.1 * k, 0.0, 0.0), (0.1, 0.0, 0.0)) for k in range(2000)]
+    replies = answer(log, 5, now=1e9)
+    assert len(replies) == MAX_REPLY_KEYFRAMES
+    assert [decode_message(r).keyframe for r in replies[:3]] == [5, 6, 7]
+    assert [decode_message(r).keyframe for r in answer(log, 5, now=7.5)] == [5, 6, 7]
+    assert decode_keyframe_request(encode_keyframe_request(17)) == 17
+
+
+@given(st.binary(max_size=80) | st.from_regex(rb'\{"from": ?-?[0-9]{1,30}\}', fullmatch=True))
+def test_keyframe_requests_decode_or_fail_with_one_line(payload):
+    try:
+        first = decode_keyframe_request(payload)
+    except DecodeError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("keyframe request")
+    else:
+        assert 0 <= first < 2**32

@@ -108,6 +108,9 @@ def test_a_sigkilled_node_restarts_from_its_store_without_losing_a_block(faulted
         if line.startswith("node 2: ledger")
     ]
     assert len(starts) == 2 and "at height 0" not in starts[1]
+    # The keyframes published while it was down come back from the simulator's log.
+    assert summary["dropped"]["keyframes_recovered"] > 0
+    assert "odometry_keyframes_bridged" not in summary["dropped"]
 
 
 def test_node_processes_hold_peer_messages_while_the_delay_is_in_force(faulted_run):
