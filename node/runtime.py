@@ -721,9 +721,12 @@ class NodeRuntime:
         for b in accepted:
             if self._store is not None:
                 self._store.put_block(b)
-        if result.status == "reorg":
-            self.counters["reorgs"] += 1
-            self.counters["reorg_depth_max"] = max(self.counters["reorg_depth_max"], result.depth)
+        # A reorg may also come from the pooled orphans this block connected.
+        for outcome in (result, *result.connected):
+            if outcome.status == "reorg":
+                self.counters["reorgs"] += 1
+                depth = max(self.counters["reorg_depth_max"], outcome.depth)
+                self.counters["reorg_depth_max"] = depth
         self.counters["blocks_imported"] += len(accepted)
         if self.finished:
             self._publish_status(full=True)  # the final status follows late blocks
