@@ -189,7 +189,10 @@ class NodeRuntime:
         self._optimise = optimiser
         self.ledger = store.load_ledger() if store is not None else Ledger(genesis)
         self.rng = np.random.default_rng([config.seed, config.robot])
-        self.now = 0.0
+        # Until the first clock tick, the newest time we know of: our head's (after a restart,
+        # statuses must not claim t = 0 and blocks up to our head's time are not from the future).
+        head = self.ledger.head
+        self.now = head.timestamp_ms / 1000.0 if head.height > 0 else 0.0
         self.clock_seen = False
         self.finished = False
         self.neighbours: frozenset[int] = frozenset()

@@ -129,3 +129,28 @@ def test_keyframe_requests_decode_or_fail_with_one_line(payload):
         assert "\n" not in str(exc) and str(exc).startswith("keyframe request")
     else:
         assert 0 <= first < 2**32
+
+
+def test_a_restarted_nodes_first_status_carries_its_heads_time_not_zero(tmp_path):
+    """Before its first clock tick a restarted node knows the time of its head; a status at
+    t = 0 made the faults timeline see its validated loop closures vanish and come back."""
+    from node.runtime import Publish
+    from node.store import BlockStore
+    from tests.node.node_scenarios import genesis4, produce
+
+    g = genesis4()
+    with BlockStore(tmp_path / "ledger.sqlite", g) as store:
+        ledger = store.load_ledger()
+        for _ in range(3):
+            block = produce(ledger)
+            store.put_block(block)
+        head_t = ledger.head.timestamp_ms / 1000.0
+    with BlockStore(tmp_path / "ledger.sqlite", g) as store:
+        node = NodeRuntime(NodeConfig(robot=0, pgo_interval_s=1e9), g, crypto.dev_key(0), store)
+        node.announce()
+        (status,) = [
+            json.loads(a.payload)
+            for a in node.drain()
+            if isinstance(a, Publish) and a.key.endswith("/status")
+        ]
+    assert head_t > 0 and status["t"] == head_t and status["head"]["height"] == 3
