@@ -39,6 +39,8 @@ from contracts.loop_closure import (
     RefusalReason,
     Status,
     _transported,
+    chi2_terms,
+    cycle_translation,
     edge_geometry,
     fast_triangle_holds,
 )
@@ -234,22 +236,15 @@ def _sweep(
                 own_mask |= bit
                 own_level += 1
             # q runs receiver -> third (its third robot is the sender); r runs third -> sender.
-            mask = masks[q]
-            if not mask & sender_bit:
-                masks[q] = mask | sender_bit
-                levels[q] += 1
-                if statuses[q] is validated:
-                    reputation[senders[q]] += 1
-                else:
-                    touched.append(q)
-            mask = masks[r]
-            if not mask & receiver_bit:
-                masks[r] = mask | receiver_bit
-                levels[r] += 1
-                if statuses[r] is validated:
-                    reputation[senders[r]] += 1
-                else:
-                    touched.append(r)
+            for member, member_bit in ((q, sender_bit), (r, receiver_bit)):
+                mask = masks[member]
+                if not mask & member_bit:
+                    masks[member] = mask | member_bit
+                    levels[member] += 1
+                    if statuses[member] is validated:
+                        reputation[senders[member]] += 1
+                    else:
+                        touched.append(member)
         masks[i], levels[i] = own_mask, own_level
         for member in touched:
             if statuses[member] is pending and levels[member] >= threshold:
@@ -378,12 +373,7 @@ def triangle_gates(
     x1, y1, t1, c1, s1 = x[i1], y[i1], t[i1], c[i1], s[i1]  # type: ignore[index]
     x2, y2, t2, c2, s2 = x[i2], y[i2], t[i2], c[i2], s[i2]  # type: ignore[index]
     x3, y3, t3 = x[i3], y[i3], t[i3]  # type: ignore[index]
-    x12 = x1 + c1 * x2 - s1 * y2
-    y12 = y1 + s1 * x2 + c1 * y2
-    c12 = c1 * c2 - s1 * s2
-    s12 = s1 * c2 + c1 * s2
-    rx = x12 + c12 * x3 - s12 * y3
-    ry = y12 + s12 * x3 + c12 * y3
+    x12, y12, c12, s12, rx, ry = cycle_translation(x1, y1, c1, s1, x2, y2, c2, s2, x3, y3)
     tol = params.translation_tolerance
     holds = ~(rx * rx + ry * ry > tol * tol)
     turn = t1 + t2 + t3
@@ -397,37 +387,24 @@ def triangle_gates(
     if len(rows) == 0:
         return holds
     j1, j2, j3 = i1[rows], i2[rows], i3[rows]
-    p1: tuple[FloatArray, ...] = tuple(a[j1] for a in g["transported"])  # type: ignore[attr-defined]
-    s00, s01, s02, s11, s12_, s22 = p1
-    u00, u01, u02, u11, u12, u22 = _transported(
+    p2 = _transported(
         c12[rows],
         s12[rows],
         x12[rows],
         y12[rows],
         [a[j2] for a in cov],  # type: ignore[arg-type]
     )
-    rx, ry, rt = rx[rows], ry[rows], rt[rows]
-    a = s00 + u00 + cov[0][j3]
-    b = s01 + u01 + cov[1][j3]
-    d = s02 + u02 + cov[2][j3]
-    e = s11 + u11 + cov[4][j3]
-    f = s12_ + u12 + cov[5][j3]
-    gg = s22 + u22 + cov[8][j3]
+    transported: tuple[FloatArray, ...] = g["transported"]  # type: ignore[assignment]
     with np.errstate(all="ignore"):
-        k00 = e * gg - f * f
-        k01 = d * f - b * gg
-        k02 = b * f - e * d
-        det = a * k00 + b * k01 + d * k02
-        k11 = a * gg - d * d
-        k12 = b * d - a * f
-        k22 = a * e - b * b
-        d2 = (
-            k00 * rx * rx
-            + k11 * ry * ry
-            + k22 * rt * rt
-            + 2.0 * (k01 * rx * ry + k02 * rx * rt + k12 * ry * rt)
-        ) / det
-        passes = (det > 1e-300) & (d2 <= params.chi2_threshold)
+        det, quadratic = chi2_terms(
+            [a[j1] for a in transported],
+            p2,
+            [cov[k][j3] for k in (0, 1, 2, 4, 5, 8)],
+            rx[rows],
+            ry[rows],
+            rt[rows],
+        )
+        passes = (det > 1e-300) & (quadratic / det <= params.chi2_threshold)
     holds[rows] = passes
     return holds
 

@@ -18,15 +18,23 @@ from __future__ import annotations
 import hashlib
 import math
 import struct
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import TYPE_CHECKING, TypeVar
 
 from contracts.params import ContractParams
 from contracts.proposal import LoopClosureProposal, Vertex
 from contracts.se2 import cycle_covariance, cycle_residual, mahalanobis_squared, wrap_angle
 
+if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
+
 STATE_ENCODING_VERSION = 1
+
+Num = TypeVar("Num", float, "npt.NDArray[np.float64]")
+"""A float or a float64 array: the gate's helpers serve both."""
 
 
 class Status(StrEnum):
@@ -168,12 +176,7 @@ def fast_triangle_holds(
     x1, y1, t1, c1, s1, cov1 = g1
     x2, y2, t2, c2, s2, cov2 = g2
     x3, y3, t3, _, _, cov3 = g3
-    x12 = x1 + c1 * x2 - s1 * y2
-    y12 = y1 + s1 * x2 + c1 * y2
-    c12 = c1 * c2 - s1 * s2
-    s12 = s1 * c2 + c1 * s2
-    rx = x12 + c12 * x3 - s12 * y3
-    ry = y12 + s12 * x3 + c12 * y3
+    x12, y12, c12, s12, rx, ry = cycle_translation(x1, y1, c1, s1, x2, y2, c2, s2, x3, y3)
     if rx * rx + ry * ry > params.translation_tolerance * params.translation_tolerance:
         return False
     rt = wrap_angle(t1 + t2 + t3)
@@ -181,30 +184,62 @@ def fast_triangle_holds(
         return False
     if params.chi2_threshold <= 0 or cov1 is None or cov2 is None or cov3 is None:
         return True
-    s00, s01, s02, s11, s12_, s22 = _transported(c1, s1, x1, y1, cov1)
-    u00, u01, u02, u11, u12, u22 = _transported(c12, s12, x12, y12, cov2)
-    a = s00 + u00 + cov3[0]
-    b = s01 + u01 + cov3[1]
-    d = s02 + u02 + cov3[2]
-    e = s11 + u11 + cov3[4]
-    f = s12_ + u12 + cov3[5]
-    g = s22 + u22 + cov3[8]
+    det, quadratic = chi2_terms(
+        _transported(c1, s1, x1, y1, cov1),
+        _transported(c12, s12, x12, y12, cov2),
+        (cov3[0], cov3[1], cov3[2], cov3[4], cov3[5], cov3[8]),
+        rx,
+        ry,
+        rt,
+    )
+    if not det > 1e-300:
+        return False
+    return quadratic / det <= params.chi2_threshold
+
+
+# The two helpers below use only +, - and *, so they serve floats and numpy arrays alike: the
+# batch gate (contracts.batch.triangle_gates) runs the very same operations on arrays.
+
+
+def cycle_translation(
+    x1: Num, y1: Num, c1: Num, s1: Num, x2: Num, y2: Num, c2: Num, s2: Num, x3: Num, y3: Num
+) -> tuple[Num, Num, Num, Num, Num, Num]:
+    """``(x12, y12, cos t12, sin t12, rx, ry)``: ``T12 = T1 T2`` and the translation of the
+    residual ``T12 T3``, from the edges' translations and rotation cosines / sines."""
+    x12 = x1 + c1 * x2 - s1 * y2
+    y12 = y1 + s1 * x2 + c1 * y2
+    c12 = c1 * c2 - s1 * s2
+    s12 = s1 * c2 + c1 * s2
+    rx = x12 + c12 * x3 - s12 * y3
+    ry = y12 + s12 * x3 + c12 * y3
+    return x12, y12, c12, s12, rx, ry
+
+
+def chi2_terms(
+    p1: Sequence[Num], p2: Sequence[Num], s3: Sequence[Num], rx: Num, ry: Num, rt: Num
+) -> tuple[Num, Num]:
+    """``(det Sigma, r^T adj(Sigma) r)``, so ``r^T Sigma^-1 r`` is their quotient, for
+    ``Sigma = P1 + P2 + S3`` given as upper triangles ``(00, 01, 02, 11, 12, 22)``."""
+    a = p1[0] + p2[0] + s3[0]
+    b = p1[1] + p2[1] + s3[1]
+    d = p1[2] + p2[2] + s3[2]
+    e = p1[3] + p2[3] + s3[3]
+    f = p1[4] + p2[4] + s3[4]
+    g = p1[5] + p2[5] + s3[5]
     k00 = e * g - f * f
     k01 = d * f - b * g
     k02 = b * f - e * d
     det = a * k00 + b * k01 + d * k02
-    if not det > 1e-300:
-        return False
     k11 = a * g - d * d
     k12 = b * d - a * f
     k22 = a * e - b * b
-    d2 = (
+    quadratic = (
         k00 * rx * rx
         + k11 * ry * ry
         + k22 * rt * rt
         + 2.0 * (k01 * rx * ry + k02 * rx * rt + k12 * ry * rt)
-    ) / det
-    return d2 <= params.chi2_threshold
+    )
+    return det, quadratic
 
 
 def _transported(
@@ -386,22 +421,15 @@ class LoopClosureContract:
             )
             own_witnesses.add(witness)
             # q runs receiver -> witness (third robot: sender); r runs witness -> sender.
-            witnesses = q_record.witnesses
-            if q_record.status is validated:
-                level = len(witnesses)
-                witnesses.add(sender)
-                reputation[receiver] += len(witnesses) - level
-            else:
-                witnesses.add(sender)
-                pending_touched[q_index] = q_record
-            witnesses = r_record.witnesses
-            if r_record.status is validated:
-                level = len(witnesses)
-                witnesses.add(receiver)
-                reputation[witness] += len(witnesses) - level
-            else:
-                witnesses.add(receiver)
-                pending_touched[r_index] = r_record
+            for member, third in ((q_record, sender), (r_record, receiver)):
+                witnesses = member.witnesses
+                if member.status is validated:
+                    level = len(witnesses)
+                    witnesses.add(third)
+                    reputation[member.proposal.sender] += len(witnesses) - level
+                else:
+                    witnesses.add(third)
+                    pending_touched[member.index] = member
         if found:
             pending_touched[index] = record
             self.triangles.extend(found)
