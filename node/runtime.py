@@ -275,9 +275,7 @@ class NodeRuntime:
                 # our own gossip echoed back: nothing to do
             elif not self._in_range(source):
                 self._drop("out_of_range")
-            elif self.ingress_delay_s > 0 or self._held:
-                self._hold(("sample", source, topic, payload))
-            else:
+            elif not self._held_back(("sample", source, topic, payload)):
                 self._handle_peer(source, topic, payload)
         except DecodeError as exc:
             self._drop(f"decode:{topic}", str(exc))
@@ -295,12 +293,16 @@ class NodeRuntime:
         else:
             self._drop(f"unexpected_topic:{topic}")
 
-    def _hold(self, delivery: tuple[Any, ...]) -> None:
-        """Keep ``delivery`` for the ``delay`` fault in force (``node.ingress``)."""
+    def _held_back(self, delivery: tuple[Any, ...]) -> bool:
+        """Hold ``delivery`` while a ``delay`` fault is in force or earlier deliveries wait
+        (``node.ingress``); ``True`` when it was taken (held, or dropped as overflow)."""
+        if not (self.ingress_delay_s > 0 or self._held):
+            return False
         if self._held.hold(self.now, self.ingress_delay_s, delivery):
             self.counters["ingress_delayed"] += 1
         else:
             self._drop("ingress_delay_overflow")
+        return True
 
     def _release_held(self) -> None:
         """Handle the held deliveries that are due, in arrival order."""
@@ -345,9 +347,7 @@ class NodeRuntime:
 
     def handle_reply(self, tag: str, payload: bytes) -> None:
         """One reply to our request ``tag`` (``sync:<peer>``)."""
-        if self.ingress_delay_s > 0 or self._held:
-            self._hold(("reply", tag, payload))
-        else:
+        if not self._held_back(("reply", tag, payload)):
             self._handle_reply(tag, payload)
 
     def _handle_reply(self, tag: str, payload: bytes) -> None:
@@ -376,9 +376,7 @@ class NodeRuntime:
 
     def handle_reply_done(self, tag: str) -> None:
         """The reply stream of ``tag`` ended (or timed out)."""
-        if self.ingress_delay_s > 0 or self._held:
-            self._hold(("done", tag))
-        else:
+        if not self._held_back(("done", tag)):
             self._handle_reply_done(tag)
 
     def _handle_reply_done(self, tag: str) -> None:

@@ -58,6 +58,7 @@ class RobotFrontEnd:
     pose: Pose2 = (0.0, 0.0, 0.0)
     true_poses: list[Pose2] = field(default_factory=list)
     odom_poses: list[Pose2] = field(default_factory=list)
+    keyframes: list[KeyframeMsg] = field(default_factory=list)  # as published: the log
     visits: dict[int, tuple[int, float]] = field(default_factory=dict)
     anchors: dict[int, list[int]] = field(default_factory=dict)
 
@@ -118,8 +119,10 @@ class FrontEnd:
         fe.true_poses.append(true_pose)
         fe.odom_poses.append(fe.pose)
         k = fe.keyframe
+        keyframe = KeyframeMsg(i, k, t, fe.pose, odometry, covariance)
+        fe.keyframes.append(keyframe)
         out: list[KeyframeMsg | GroundTruth | SceneObservation] = [
-            KeyframeMsg(i, k, t, fe.pose, odometry, covariance),
+            keyframe,
             GroundTruth(t, i, true_pose, k),
         ]
         out.extend(self._observe_scenes(fe, t, true_pose))

@@ -37,7 +37,10 @@ def answer(keyframes: Sequence[KeyframeMsg], first: int, now: float) -> list[byt
 class HasKeyframeLog(Protocol):
     """What ``serve_keyframe_log`` reads of a ``Simulation``."""
 
-    keyframe_log: dict[int, list[KeyframeMsg]]
+    @property
+    def keyframe_log(self) -> dict[int, list[KeyframeMsg]]:
+        """``robot -> every KeyframeMsg published``."""
+        ...
 
 
 def serve_keyframe_log(

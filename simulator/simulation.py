@@ -101,7 +101,6 @@ class Simulation:
         self._last_delay_s = 0.0
         self._loss_rng = np.random.Generator(np.random.PCG64(root.spawn(1)[0]))
         self._lost: frozenset[tuple[int, int]] = frozenset()
-        self.keyframe_log: dict[int, list[KeyframeMsg]] = {i: [] for i in range(n)}
 
     # -- views ---------------------------------------------------------------------------------
 
@@ -127,6 +126,11 @@ class Simulation:
     def keyframe_odometry(self) -> dict[int, dict[int, Pose2]]:
         """``robot -> keyframe -> dead-reckoned pose`` in the robot's own odometry frame."""
         return {fe.robot: dict(enumerate(fe.odom_poses)) for fe in self.frontend.robots}
+
+    @property
+    def keyframe_log(self) -> dict[int, list[KeyframeMsg]]:
+        """``robot -> every KeyframeMsg published``, keyframe ``k`` at index ``k``."""
+        return {fe.robot: fe.keyframes for fe in self.frontend.robots}
 
     @property
     def loop_closures(self) -> list[LoopClosureMeasurement]:
@@ -163,9 +167,7 @@ class Simulation:
         for i in range(world.n):
             odometer, turned = world.odometer[i], world.turned[i]
             if first or fe.keyframe_due(i, odometer, turned):
-                taken = fe.take_keyframe(i, t, world.pose(i), odometer, turned)
-                self.keyframe_log[i].append(taken[0])  # type: ignore[arg-type]
-                out.extend(taken)
+                out.extend(fe.take_keyframe(i, t, world.pose(i), odometer, turned))
         if self._gt_every and k % self._gt_every == 0:
             out.extend(GroundTruth(t, i, world.pose(i), None) for i in range(world.n))
         pairs = self._faulted(in_range_pairs(world.x, world.y, sc.comm_range), t, k)
