@@ -82,6 +82,23 @@ class SwarmOptions:
         """The last ``byzantine`` robot ids (thesis convention)."""
         return tuple(range(self.robots - self.byzantine, self.robots))
 
+    def run_metadata(self, wall_start: float) -> dict[str, Any]:
+        """The ``run`` message the recorder, dashboard and ``evaluate`` read."""
+        byzantine = self.byzantine_ids()
+        return {
+            "type": "run",
+            "v": 1,
+            "swarm": self.swarm,
+            "robots": self.robots,
+            "byzantine": list(byzantine),
+            "attack": self.attack if byzantine else None,
+            "mode": self.mode,
+            "duration_s": self.duration,
+            "seed": self.seed,
+            "speed": self.speed,
+            "wall_start": wall_start,
+        }
+
 
 def port_free(port: int) -> bool:
     """True when ``port`` can be bound on 127.0.0.1."""
@@ -414,19 +431,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         run_key = keys.swarm_topic("run")
         if not transport.wait_for_subscribers(run_key, 15.0):
             raise CliError("the recorder did not subscribe in time (see logs/recorder.log)")
-        run_meta = {
-            "type": "run",
-            "v": 1,
-            "swarm": opts.swarm,
-            "robots": opts.robots,
-            "byzantine": list(byzantine),
-            "attack": opts.attack if byzantine else None,
-            "mode": opts.mode,
-            "duration_s": opts.duration,
-            "seed": opts.seed,
-            "speed": opts.speed,
-            "wall_start": wall_start,
-        }
+        run_meta = opts.run_metadata(wall_start)
         if schedule is not None:
             run_meta["faults"] = {"schedule": schedule.describe(), "injected": []}
         transport.publish(run_key, json.dumps(run_meta).encode())

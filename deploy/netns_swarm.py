@@ -298,20 +298,7 @@ def simulate(
     run_key = keys.swarm_topic("run")
     if not transport.wait_for_subscribers(run_key, 15.0):
         raise CliError("the recorder did not subscribe in time (see logs/recorder.log)")
-    byzantine = opts.byzantine_ids()
-    meta = {
-        "type": "run",
-        "v": 1,
-        "swarm": opts.swarm,
-        "robots": opts.robots,
-        "byzantine": list(byzantine),
-        "attack": opts.attack if byzantine else None,
-        "mode": opts.mode,
-        "duration_s": opts.duration,
-        "seed": opts.seed,
-        "speed": opts.speed,
-        "wall_start": time.time(),
-    }
+    meta = opts.run_metadata(time.time())
     transport.publish(run_key, json.dumps(meta).encode())
     argv = [
         "simulate",
