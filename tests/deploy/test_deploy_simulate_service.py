@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -13,28 +12,12 @@ from pathlib import Path
 
 import pytest
 
+from bftslam.swarm import free_port
 from node.keys import Keys
 from node.messages import decode_message
-from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+from tests.zenoh_loopback import open_client
 
 pytestmark = pytest.mark.integration
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def client(endpoint: str) -> ZenohTransport:
-    deadline = time.monotonic() + 15
-    while True:
-        try:
-            return ZenohTransport(ZenohSettings(mode="client", connect=(endpoint,)))
-        except TransportError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
 
 
 def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path: Path) -> None:
@@ -45,7 +28,7 @@ def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path:
     router = subprocess.Popen([sys.executable, "-m", "bftslam", "router", "--listen", endpoint])
     sim = None
     try:
-        watcher = client(endpoint)
+        watcher = open_client(endpoint, 15.0)
         clock: list[float] = []
         runs: list[dict] = []
         clocked = threading.Event()
@@ -67,7 +50,7 @@ def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path:
         time.sleep(3.0)
         assert sim.poll() is None and not clock, "the simulator started before the nodes"
         # Stand-in nodes: the state queryables of robots 0..7.
-        nodes = client(endpoint)
+        nodes = open_client(endpoint, 15.0)
         for robot in range(8):
             nodes.serve(keys.robot(robot, "state"), lambda query: query.finish())
         assert clocked.wait(20), "no clock after every node came up"

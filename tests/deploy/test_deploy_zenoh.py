@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -12,18 +11,13 @@ from pathlib import Path
 
 import pytest
 
+from bftslam.swarm import free_port
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 
 pytestmark = pytest.mark.integration
 
 ZENOH = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 CONFIGS = sorted(ZENOH.glob("*.json5"))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_every_service_config_is_there() -> None:

@@ -30,8 +30,9 @@ from node.ledger import Ledger
 from node.messages import ClockTick, KeyframeMsg, ProximityGraph, encode_message
 from node.store import BlockStore
 from node.transaction import make_proposal_tx
-from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+from node.transport.zenoh_adapter import ZenohTransport
 from node.wire import HeadAnnouncement, PoseGraphChunk, SyncRequest
+from tests.zenoh_loopback import open_client
 
 pytestmark = pytest.mark.integration
 
@@ -161,17 +162,6 @@ class Watcher:
                 self.queried += 1
 
 
-def open_client(endpoint: str) -> ZenohTransport:
-    deadline = time.monotonic() + 20
-    while True:
-        try:
-            return ZenohTransport(ZenohSettings(mode="client", connect=(endpoint,)))
-        except TransportError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
-
-
 def wait_for(condition: Any, timeout_s: float, supervisor: Supervisor, what: str) -> None:
     deadline = time.monotonic() + timeout_s
     while not condition():
@@ -196,7 +186,7 @@ def test_swarm_survives_a_garbage_storm(tmp_path: Path) -> None:
     transport: ZenohTransport | None = None
     try:
         supervisor.start("router", ["router", "--listen", endpoint])
-        transport = open_client(endpoint)
+        transport = open_client(endpoint, 20.0)
         watcher = Watcher(transport, keys)
         for robot in range(ROBOTS):
             argv = ["node", "--id", str(robot), "--genesis", str(genesis_path)]

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from bftslam.swarm import free_port
 from node.errors import NodeError
 from node.transport.base import IncomingQuery, Transport
 from node.transport.zenoh_adapter import (
@@ -22,12 +22,6 @@ from node.transport.zenoh_adapter import (
 pytestmark = pytest.mark.integration
 
 WAIT_S = 5.0
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def endpoint() -> str:
