@@ -74,7 +74,6 @@ log = logging.getLogger("bftslam.node")
 
 BACKLOG_VERDICTS = ("nonce_too_far", "mempool_full")
 """Mempool verdicts on our own transactions that mean "not yet": they wait in the backlog."""
-NOT_YET = "backlog_not_empty"
 MAX_BACKLOG = 100_000
 """Own transactions kept waiting at most (a day of a robot's measurements)."""
 
@@ -187,7 +186,7 @@ class NodeRuntime:
         self._seed = seed
         self._store = store
         self._optimise = optimiser
-        self.ledger = store.load_ledger() if store is not None else Ledger(genesis)
+        self.ledger = store.load_ledger(mempool=False) if store is not None else Ledger(genesis)
         self.rng = np.random.default_rng([config.seed, config.robot])
         # Until the first clock tick, the newest time we know of: our head's (after a restart,
         # statuses must not claim t = 0 and blocks up to our head's time are not from the future).
@@ -546,7 +545,7 @@ class NodeRuntime:
         while graph.num_pending(robot) > 0:
             last = graph.num_keyframes(robot) - 1
             anchors = [kf for kf in self._gap_anchors if kf > last + 1]
-            if not anchors or last + 1 in own.entries:
+            if not anchors:
                 self.counters["odometry_gaps_unbridged"] += 1
                 return
             k = min(anchors)
@@ -620,8 +619,7 @@ class NodeRuntime:
         """
         self._drain_backlog()
         tx = make_proposal_tx(self.genesis, self._seed, self.robot, self._nonce, proposal)
-        verdict = self.ledger.add_transaction(tx) if not self._backlog else NOT_YET
-        if verdict in (NOT_YET, *BACKLOG_VERDICTS):
+        if self._backlog or (verdict := self.ledger.add_transaction(tx)) in BACKLOG_VERDICTS:
             if len(self._backlog) >= MAX_BACKLOG:
                 self._drop("own_tx:backlog_full")
                 return None

@@ -336,13 +336,15 @@ class BlockStore:
             count += 1
         return Verdict(ledger, count, None)
 
-    def load_ledger(self) -> Ledger:
-        """Rebuild the ledger from disk (blocks re-validated, then the stored mempool)."""
+    def load_ledger(self, mempool: bool = True) -> Ledger:
+        """Rebuild the ledger from disk (blocks re-validated, then, with ``mempool``, the stored
+        mempool; a node admits that itself to see each transaction's verdict)."""
         verdict = self.verify()
         if verdict.fault is not None:
             f = verdict.fault
             raise StoreCorrupted(f"{self.path}: block at height {f.height} is invalid: {f.reason}")
         ledger = verdict.ledger
-        for tx in self.load_mempool():
-            ledger.add_transaction(tx)
+        if mempool:
+            for tx in self.load_mempool():
+                ledger.add_transaction(tx)
         return ledger
