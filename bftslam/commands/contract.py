@@ -8,6 +8,8 @@ import json
 import sys
 from typing import Any
 
+import numpy as np
+
 from bftslam.errors import CliError
 from contracts import (
     ContractError,
@@ -18,7 +20,7 @@ from contracts import (
     RefusalReason,
     Status,
 )
-from contracts.batch import evaluate_stream
+from contracts.batch import StreamOutcome, evaluate_stream
 
 
 def add_contract_param_flags(parser: argparse.ArgumentParser) -> None:
@@ -143,7 +145,7 @@ def replay(
         if outcome is None:
             if engine == "batch":
                 raise CliError("this stream needs the sequential engine (see contracts/batch.py)")
-            return _sequential_result(proposals, params, accounts)
+            outcome = _propose_all(proposals, params, accounts)
         return {
             "loop_closures": [
                 {
@@ -169,26 +171,22 @@ _STATUS_TEXT = {status: status.value for status in Status}
 _REASON_TEXT = {reason: reason.value for reason in RefusalReason}
 
 
-def _sequential_result(
+def _propose_all(
     proposals: list[LoopClosureProposal], params: ContractParams, accounts: list[int]
-) -> dict[str, Any]:
+) -> StreamOutcome:
+    """The sequential engine: ``propose`` one by one, as a node does."""
     contract = LoopClosureContract(params, accounts)
     for proposal in proposals:
         contract.propose(proposal)
-    return {
-        "loop_closures": [
-            {
-                "index": r.index,
-                "status": _STATUS_TEXT[r.status],
-                "security_level": r.security_level,
-                "reason": None if r.reason is None else _REASON_TEXT[r.reason],
-            }
-            for r in contract.records
-        ],
-        "triangles": [list(t) for t in contract.triangles],
-        "reputation": {str(k): v for k, v in contract.reputation.items()},
-        "balances": {str(k): v for k, v in contract.balances.items()},
-    }
+    records = contract.records
+    return StreamOutcome(
+        [r.status for r in records],
+        [r.security_level for r in records],
+        [r.reason for r in records],
+        np.asarray(contract.triangles, dtype=np.int64).reshape(-1, 3),
+        contract.reputation,
+        contract.balances,
+    )
 
 
 def run_replay(args: argparse.Namespace) -> int:
