@@ -112,7 +112,8 @@ def evaluate_stream(
         ]
         or [np.zeros(0, dtype=bool)]
     )
-    _gate_wide_rotations(proposals, closing, first, second, params, ok)
+    thetas: FloatArray = stream.geometry["t"]  # type: ignore[assignment]
+    _gate_wide_rotations(proposals, thetas, closing, first, second, params, ok)
     return _sweep(stream, params, closing[ok], first[ok], second[ok])
 
 
@@ -411,6 +412,7 @@ def triangle_gates(
 
 def _gate_wide_rotations(
     proposals: Sequence[LoopClosureProposal],
+    thetas: FloatArray,
     i1: IntArray,
     i2: IntArray,
     i3: IntArray,
@@ -419,8 +421,7 @@ def _gate_wide_rotations(
 ) -> None:
     """Re-decide, with the scalar gate, the rows of ``ok`` whose triangle (proposal indices
     ``i1 -> i2 -> i3``) holds a rotation outside ``[-pi, pi]``, which ``triangle_gates`` does
-    not cover."""
-    thetas = np.asarray([p.transform[2] for p in proposals], dtype=np.float64)
+    not cover; ``thetas`` are the proposals' rotations."""
     wide = ~((thetas >= -math.pi) & (thetas <= math.pi))
     if not wide.any():
         return
