@@ -36,6 +36,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from node.messages import MAX_DELAY_S  # proximity graphs carry the delay
 from simulator.errors import ScenarioError
 
 Action = Literal["kill", "restart", "partition", "heal", "drop", "delay"]
@@ -50,7 +51,6 @@ _KEYS: dict[str, frozenset[str]] = {
 }
 MAX_EVENTS = 10_000
 MAX_ROBOT = 0xFFFF
-MAX_DELAY_S = 3600.0  # node.messages.MAX_DELAY_S: proximity graphs carry it
 
 
 class FaultError(ScenarioError):

@@ -18,11 +18,11 @@ seed gives a bit-identical stream. No global random state.
 
 Faults (``simulator.faults``): while a partition is in force, pairs of robots in different
 groups are out of range whatever their distance (no proximity edge, no rendezvous). With
-``link_loss`` (the process swarm's model of ``drop``), every proximity edge is also left out with
-the drop share, drawn again every ``proximity_period_s`` from its own seeded generator; the
-in-memory bus drops single deliveries instead. With ``link_delay`` (the process swarm's model of
-``delay``), every proximity graph carries the delay in force, which each node applies to what
-it receives (``node.ingress``); the in-memory bus holds deliveries itself instead.
+``link_faults`` (the process swarm's model of ``drop`` and ``delay``), every proximity edge is
+also left out with the drop share, drawn again every ``proximity_period_s`` from its own seeded
+generator, and every proximity graph carries the delay in force, which each node applies to
+what it receives (``node.ingress``); in process, the in-memory bus drops and holds single
+deliveries itself instead.
 """
 
 from __future__ import annotations
@@ -67,8 +67,7 @@ class Simulation:
         scenario: Scenario | None = None,
         seed: int | None = None,
         faults: FaultSchedule | None = None,
-        link_loss: bool = False,
-        link_delay: bool = False,
+        link_faults: bool = False,
     ) -> None:
         self.scenario = sc = scenario if scenario is not None else default_scenario()
         self.seed = sc.seed if seed is None else seed
@@ -96,8 +95,7 @@ class Simulation:
         self.faults = faults.check(n) if faults is not None else FaultSchedule()
         self.fault_state = FaultState()
         self._next_fault = 0
-        self._link_loss = link_loss
-        self._link_delay = link_delay
+        self._link_faults = link_faults
         self._last_delay_s = 0.0
         self._loss_rng = np.random.Generator(np.random.PCG64(root.spawn(1)[0]))
         self._lost: frozenset[tuple[int, int]] = frozenset()
@@ -172,7 +170,7 @@ class Simulation:
             out.extend(GroundTruth(t, i, world.pose(i), None) for i in range(world.n))
         pairs = self._faulted(in_range_pairs(world.x, world.y, sc.comm_range), t, k)
         edges = tuple(e for e in pairs if e not in self._lost) if self._lost else tuple(pairs)
-        delay_s = self.fault_state.delay_s if self._link_delay else 0.0
+        delay_s = self.fault_state.delay_s if self._link_faults else 0.0
         if (
             edges != self._last_proximity
             or delay_s != self._last_delay_s
@@ -200,7 +198,7 @@ class Simulation:
         state = self.fault_state
         if state.groups:
             pairs = [(i, j) for i, j in pairs if state.linked(i, j)]
-        if self._link_loss and self._proximity_every and k % self._proximity_every == 0:
+        if self._link_faults and self._proximity_every and k % self._proximity_every == 0:
             share = state.drop
             rng = self._loss_rng
             self._lost = frozenset(p for p in pairs if share > 0 and rng.random() < share)

@@ -175,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
             wait_for_nodes(transport, keys, scenario.n_robots, args.wait_for_nodes, stop)
         if info is not None:
             publish_run_info(transport, keys, info, scenario, args)
-        sim = Simulation(scenario, seed=args.seed, faults=faults, link_loss=True, link_delay=True)
+        sim = Simulation(scenario, seed=args.seed, faults=faults, link_faults=True)
         serve_keyframe_log(transport, keys, sim, lambda: sim.t)
         start = time.monotonic()
         while sim.t < end and not stop.is_set():

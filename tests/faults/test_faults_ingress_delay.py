@@ -97,7 +97,7 @@ def test_the_process_simulator_puts_the_delay_in_force_on_its_proximity_graphs()
     )
     graphs = [
         m
-        for m in Simulation(scenario, seed=1, faults=schedule, link_delay=True).run()
+        for m in Simulation(scenario, seed=1, faults=schedule, link_faults=True).run()
         if isinstance(m, ProximityGraph)
     ]
     assert {g.delay_s for g in graphs if g.t < 10.0} == {0.0}

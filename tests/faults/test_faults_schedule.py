@@ -108,7 +108,7 @@ def test_the_simulator_cuts_links_across_a_partition_regardless_of_range():
 def test_link_loss_leaves_out_a_share_of_the_proximity_edges():
     scenario = default_scenario().with_overrides(comm_range=100.0)
     schedule = faults_from_list([{"t": 0.0, "action": "drop", "share": 0.5}])
-    sim = Simulation(scenario, seed=1, faults=schedule, link_loss=True)
+    sim = Simulation(scenario, seed=1, faults=schedule, link_faults=True)
     kept = []
     while sim.t < 60.0:
         kept += [len(m.edges) for m in sim.step() if type(m).__name__ == "ProximityGraph"]
