@@ -33,7 +33,7 @@ FROM ${BASE_IMAGE} AS app
 LABEL org.bftslam.stage=app
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 COPY deploy/wheels/ /wheels/
-COPY pyproject.toml README.md /src/
+COPY pyproject.toml README.md LICENSE /src/
 RUN set -eu; \
     python3 -m venv /opt/bftslam; \
     python3 -c 'import tomllib; p = tomllib.load(open("/src/pyproject.toml", "rb")); \
