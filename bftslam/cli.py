@@ -2,7 +2,9 @@
 
 Each command module exposes ``register(subparsers)`` which adds its parser and sets
 ``func(args) -> int`` as the handler. Errors meant for the user are raised as ``CliError``
-and printed as one line ``bftslam: error: ...`` with exit code 2.
+(a usage error, exit code 2) or ``RunFailure`` (the work failed, exit code 1) and printed as
+one line ``bftslam: error: ...``; argparse's own usage errors exit with 2 too (the table of exit
+codes is in ``bftslam.errors``).
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = args.func(args)
     except CliError as exc:
         print(f"bftslam: error: {exc}", file=sys.stderr)
-        return 2
+        return exc.exit_code
     except BrokenPipeError:
         # The reader went away (e.g. ``| head``); not an error of ours.
         sys.stderr.close()

@@ -28,7 +28,7 @@ from typing import IO, Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from bftslam.errors import CliError
+from bftslam.errors import SwarmError, SwarmOptionsError
 from bftslam.swarm_faults import FaultRunner, load_fault_schedule
 from node import crypto
 from node.attacks import AttackError, parse_attack, with_group
@@ -256,7 +256,7 @@ def _wait(
     while not condition():
         _check_children(supervisor)
         if time.monotonic() > deadline:
-            raise CliError(f"timed out after {timeout_s:.0f} s waiting for {what} (see the logs)")
+            raise SwarmError(f"timed out after {timeout_s:.0f} s waiting for {what} (see the logs)")
         if watcher is not None:
             watcher.changed.wait(0.2)
             watcher.changed.clear()
@@ -269,7 +269,7 @@ def _check_children(supervisor: Supervisor) -> None:
     if dead:
         child = dead[0]
         tail = supervisor.tail(child.name)
-        raise CliError(
+        raise SwarmError(
             f"{child.name} exited with code {child.process.returncode}"
             + (f": {tail.splitlines()[-1]}" if tail else "")
         )
@@ -283,7 +283,7 @@ def _open_client(endpoint: str, timeout_s: float, supervisor: Supervisor) -> Zen
         except TransportError:
             _check_children(supervisor)
             if time.monotonic() > deadline:
-                raise CliError(f"no Zenoh router answered on {endpoint}") from None
+                raise SwarmError(f"no Zenoh router answered on {endpoint}") from None
             time.sleep(0.1)
 
 
@@ -293,7 +293,7 @@ def prepare(opts: SwarmOptions) -> tuple[Path, Path]:
     try:
         (out / "keys").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise CliError(f"{out}: cannot create output directory: {exc.strerror}") from exc
+        raise SwarmOptionsError(f"{out}: cannot create output directory: {exc.strerror}") from exc
     extra: dict[str, Any] = {}
     if opts.signer_limit is not None:
         extra["signer_limit"] = opts.signer_limit
@@ -307,37 +307,37 @@ def prepare(opts: SwarmOptions) -> tuple[Path, Path]:
 
 
 def _check_scenario(opts: SwarmOptions) -> None:
-    """Load the scenario as the simulator will (before any process starts); ``CliError``."""
+    """Load the scenario as the simulator will, before any process starts; ``SwarmOptionsError``."""
     try:
         scenario = load_scenario(opts.scenario)
     except ScenarioError as exc:
-        raise CliError(str(exc)) from exc
+        raise SwarmOptionsError(str(exc)) from exc
     try:
         scenario.with_overrides(n_robots=opts.robots, duration_s=opts.duration)
     except ScenarioError as exc:
-        raise CliError(f"{opts.scenario} with --robots {opts.robots}: {exc}") from exc
+        raise SwarmOptionsError(f"{opts.scenario} with --robots {opts.robots}: {exc}") from exc
 
 
 def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
     """Run the swarm and evaluate it; return ``summary.json``'s content."""
     if not 3 <= opts.robots <= 64:
-        raise CliError("--robots must be between 3 and 64")
+        raise SwarmOptionsError("--robots must be between 3 and 64")
     if not 0 <= opts.byzantine < opts.robots:
-        raise CliError("--byzantine must be between 0 and robots - 1")
+        raise SwarmOptionsError("--byzantine must be between 0 and robots - 1")
     if opts.speed <= 0 or opts.duration <= 0:
-        raise CliError("--speed and --duration must be positive")
+        raise SwarmOptionsError("--speed and --duration must be positive")
     if opts.seed < 0:
-        raise CliError("--seed must be >= 0")
+        raise SwarmOptionsError("--seed must be >= 0")
     try:
         parse_attack(with_group(opts.attack, opts.byzantine_ids()))
     except AttackError as exc:
-        raise CliError(f"--attack: {exc}") from exc
+        raise SwarmOptionsError(f"--attack: {exc}") from exc
     _check_scenario(opts)
     schedule = load_fault_schedule(
         opts.faults, opts.scenario, opts.robots, not opts.no_proximity_filter
     )
     if opts.dashboard_port is not None and not port_free(opts.dashboard_port):
-        raise CliError(
+        raise SwarmOptionsError(
             f"port {opts.dashboard_port} is in use: pick another with --port or use --no-dashboard"
         )
     genesis_path, keys_dir = prepare(opts)
@@ -430,7 +430,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         )
         run_key = keys.swarm_topic("run")
         if not transport.wait_for_subscribers(run_key, 15.0):
-            raise CliError("the recorder did not subscribe in time (see logs/recorder.log)")
+            raise SwarmError("the recorder did not subscribe in time (see logs/recorder.log)")
         run_meta = opts.run_metadata(wall_start)
         if schedule is not None:
             run_meta["faults"] = {"schedule": schedule.describe(), "injected": []}
@@ -491,7 +491,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 progress.update(task, completed=opts.duration)
             sim.expected_exit = True
             if sim.process.returncode != 0:
-                raise CliError(
+                raise SwarmError(
                     f"simulator exited with code {sim.process.returncode}: "
                     f"{supervisor.tail('simulator', 1)}"
                 )
@@ -552,7 +552,7 @@ def _evaluate(opts: SwarmOptions, interrupted: bool) -> dict[str, Any]:
     try:
         evaluation = evaluate_run(opts.out / "run.mcap", opts.out / "evaluation")
     except RunDataError as exc:
-        raise CliError(f"evaluation failed: {exc}") from exc
+        raise SwarmError(f"evaluation failed: {exc}") from exc
     summary = evaluation.summary
     console.print(("[yellow]interrupted run[/] " if interrupted else "") + headline(summary))
     console.print(f"results in {opts.out / 'evaluation'} (summary.json, tum/, graph.g2o, PNGs)")

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
-from bftslam.errors import CliError
+from bftslam.errors import SwarmError, SwarmOptionsError
 from node.errors import StoreError
 from node.genesis import Genesis
 from node.store import BlockStore
@@ -40,16 +40,16 @@ def load_fault_schedule(
     faults: str | None, scenario: str, robots: int, proximity_filter: bool
 ) -> FaultSchedule | None:
     """The run's schedule (the ``faults`` file, else the scenario's ``[[fault]]``), checked
-    for ``robots`` and for what processes can do; ``None`` without faults; ``CliError``."""
+    for ``robots`` and for what processes can do; ``None`` without faults; ``SwarmOptionsError``."""
     try:
         schedule = load_faults(faults if faults is not None else scenario)
         schedule.check(robots)
     except ScenarioError as exc:
-        raise CliError(str(exc)) from exc
+        raise SwarmOptionsError(str(exc)) from exc
     if not schedule:
         return None
     if not proximity_filter and schedule.actions & {"partition", "drop"}:
-        raise CliError(
+        raise SwarmOptionsError(
             f"{schedule.source}: partition and drop faults act on the proximity graph, "
             "which --no-proximity-filter ignores"
         )
@@ -118,7 +118,7 @@ class FaultRunner:
             with BlockStore(path, self.genesis) as store:
                 return {s.block.hash for s in store.iter_blocks()}
         except StoreError as exc:
-            raise CliError(f"node{robot} after its kill: {exc}") from exc
+            raise SwarmError(f"node{robot} after its kill: {exc}") from exc
 
     def lost_blocks(self) -> list[tuple[int, float, int]]:
         """After the run: ``(robot, restart time, persisted blocks its ledger lacks)``."""
@@ -128,7 +128,7 @@ class FaultRunner:
                 with BlockStore(self.data_dir(robot) / "ledger.sqlite", self.genesis) as store:
                     ledger = store.load_ledger()
             except StoreError as exc:
-                raise CliError(f"node{robot} after the run: {exc}") from exc
+                raise SwarmError(f"node{robot} after the run: {exc}") from exc
             out.append((robot, t, sum(1 for h in hashes if ledger.block(h) is None)))
         return out
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bftslam.errors import CliError
+from bftslam.errors import CliError, RunFailure, SwarmError, SwarmOptionsError
 from bftslam.swarm import Child, Supervisor, SwarmOptions, SwarmWatcher, prepare
 from node.keys import Keys
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
@@ -49,10 +49,10 @@ def say(message: str) -> None:
 
 
 def ip(*args: str, check: bool = True) -> str:
-    """Run ``ip ARGS``; ``CliError`` with ip's own message when it fails."""
+    """Run ``ip ARGS``; ``RunFailure`` with ip's own message when it fails."""
     proc = subprocess.run(["ip", *args], capture_output=True, text=True, check=False)
     if check and proc.returncode != 0:
-        raise CliError(f"ip {' '.join(args)}: {proc.stderr.strip() or proc.returncode}")
+        raise RunFailure(f"ip {' '.join(args)}: {proc.stderr.strip() or proc.returncode}")
     return proc.stdout
 
 
@@ -153,7 +153,7 @@ def free_host_subnet() -> int:
     for x in range(100 + os.getpid() % 100, 255):
         if str(x) not in used:
             return x
-    raise CliError(f"no free {SUBNET}.X.0/24 subnet on this host")
+    raise RunFailure(f"no free {SUBNET}.X.0/24 subnet on this host")
 
 
 class NamespaceSupervisor(Supervisor):
@@ -174,21 +174,21 @@ class NamespaceSupervisor(Supervisor):
         self.children[name] = Child(name, process, log)
 
     def check(self) -> None:
-        """``CliError`` naming a child that died before its time."""
+        """``RunFailure`` naming a child that died before its time."""
         dead = self.dead()
         if dead:
             child = dead[0]
             tail = self.tail(child.name, 1)
-            raise CliError(f"{child.name} exited with code {child.process.returncode}: {tail}")
+            raise RunFailure(f"{child.name} exited with code {child.process.returncode}: {tail}")
 
 
 def wait(what: str, condition: Any, timeout_s: float, supervisor: NamespaceSupervisor) -> None:
-    """Poll ``condition()`` until true; ``CliError`` on timeout or when a child died."""
+    """Poll ``condition()`` until true; ``RunFailure`` on timeout or when a child died."""
     deadline = time.monotonic() + timeout_s
     while not condition():
         supervisor.check()
         if time.monotonic() > deadline:
-            raise CliError(f"timed out after {timeout_s:.0f} s waiting for {what} (see logs/)")
+            raise RunFailure(f"timed out after {timeout_s:.0f} s waiting for {what} (see logs/)")
         time.sleep(0.2)
 
 
@@ -201,7 +201,7 @@ def open_client(endpoint: str, supervisor: NamespaceSupervisor) -> ZenohTranspor
         except TransportError:
             supervisor.check()
             if time.monotonic() > deadline:
-                raise CliError(f"no Zenoh router answered on {endpoint}") from None
+                raise RunFailure(f"no Zenoh router answered on {endpoint}") from None
             time.sleep(0.2)
 
 
@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Run the swarm across namespaces; return the evaluation summary."""
     reason = netns_available()
     if reason is not None:
-        raise CliError(reason)
+        raise RunFailure(reason)
     if not 1 <= args.groups <= min(args.robots, 50):
         raise CliError("--groups must be between 1 and the robot count (at most 50)")
     opts = SwarmOptions(
@@ -281,7 +281,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     try:
         summary = evaluate_run(opts.out / "run.mcap", opts.out / "evaluation").summary
     except RunDataError as exc:
-        raise CliError(f"evaluation failed: {exc}") from exc
+        raise RunFailure(f"evaluation failed: {exc}") from exc
     say(headline(summary))
     return summary
 
@@ -297,7 +297,7 @@ def simulate(
     keys = watcher.keys
     run_key = keys.swarm_topic("run")
     if not transport.wait_for_subscribers(run_key, 15.0):
-        raise CliError("the recorder did not subscribe in time (see logs/recorder.log)")
+        raise RunFailure("the recorder did not subscribe in time (see logs/recorder.log)")
     meta = opts.run_metadata(time.time())
     transport.publish(run_key, json.dumps(meta).encode())
     argv = [
@@ -318,7 +318,7 @@ def simulate(
     sim.expected_exit = True
     if sim.process.returncode != 0:
         tail = supervisor.tail("simulator", 1)
-        raise CliError(f"simulator exited {sim.process.returncode}: {tail}")
+        raise RunFailure(f"simulator exited {sim.process.returncode}: {tail}")
     finish = {
         "type": "control",
         "v": 1,
@@ -372,9 +372,15 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         args.out = args.out or f"runs/netns-{time.strftime('%Y%m%d-%H%M%S')}"
         summary = run(args)
-    except CliError as exc:
+    except SwarmOptionsError as exc:
         print(f"netns_swarm: error: {exc}", file=sys.stderr)
         return 2
+    except SwarmError as exc:
+        print(f"netns_swarm: error: {exc}", file=sys.stderr)
+        return 1
+    except CliError as exc:  # exit codes as bftslam's (bftslam.errors)
+        print(f"netns_swarm: error: {exc}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print("netns_swarm: interrupted", file=sys.stderr)
         return 130

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from bftslam.commands.zenoh_flags import add_zenoh_flags, zenoh_settings
+from bftslam.commands.zenoh_flags import add_zenoh_flags, transport_failure, zenoh_settings
 from bftslam.errors import CliError
 
 TOKEN_ENV = "BFTSLAM_DASHBOARD_TOKEN"
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
             settings = zenoh_settings(args, "client" if args.zenoh_config is None else None)
             transport = ZenohTransport(settings)  # fails now (one line) if no router answers
         except TransportError as exc:
-            raise CliError(str(exc)) from exc
+            raise transport_failure(exc) from exc
         model = ReadModel(keys.swarm)
         live_keys = keys
         resources = (lambda: LiveFeed(transport, live_keys, model),)

@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from bftslam.commands.zenoh_flags import add_zenoh_flags, zenoh_settings
+from bftslam.commands.zenoh_flags import add_zenoh_flags, transport_failure, zenoh_settings
 from bftslam.errors import CliError
 from bftslam.recorder import Recorder
 from bftslam.shutdown import stop_on_signals
@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             transport = ZenohTransport(settings)
         except TransportError as exc:
-            raise CliError(str(exc)) from exc
+            raise transport_failure(exc) from exc
         try:
             try:
                 recorder.start()

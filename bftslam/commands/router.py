@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from bftslam.errors import CliError
+from bftslam.commands.zenoh_flags import transport_failure
 from bftslam.shutdown import stop_on_signals
 from node.transport.zenoh_adapter import TransportError, run_router
 
@@ -35,6 +35,6 @@ def run(args: argparse.Namespace) -> int:
         try:
             run_router(listen, stop, config_file=args.config, on_ready=ready)
         except TransportError as exc:
-            raise CliError(str(exc)) from exc
+            raise transport_failure(exc) from exc
     print("router stopped", flush=True)
     return 0

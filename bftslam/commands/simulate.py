@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from bftslam.commands.zenoh_flags import add_zenoh_flags, open_transport
-from bftslam.errors import CliError
+from bftslam.errors import CliError, RunFailure
 from bftslam.shutdown import stop_on_signals
 from node.keys import Keys
 from node.messages import encode_message
@@ -128,7 +128,7 @@ def wait_for_nodes(
         key = keys.robot(robot, "state")
         while not stop.is_set() and not transport.wait_for_queryables(key, 1.0):
             if time.monotonic() > deadline:
-                raise CliError(f"robot {robot}'s node did not come up within {timeout_s:.0f} s")
+                raise RunFailure(f"robot {robot}'s node did not come up within {timeout_s:.0f} s")
 
 
 def publish_run_info(

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bftslam.errors import CliError, RunFailure, SwarmError, SwarmOptionsError
 from bftslam.swarm import SwarmOptions, run_swarm
 from node.attacks import ATTACK_KINDS
 from node.runtime import MODES
@@ -102,7 +103,12 @@ def run(args: argparse.Namespace) -> int:
         faults=args.faults,
         dashboard_port=None if args.no_dashboard else args.port,
     )
-    summary = run_swarm(opts)
+    try:
+        summary = run_swarm(opts)
+    except SwarmOptionsError as exc:
+        raise CliError(str(exc)) from exc
+    except SwarmError as exc:
+        raise RunFailure(str(exc)) from exc
     if args.json:
         print(json.dumps(summary, indent=2))
     return 0

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from bftslam.errors import CliError
-from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
+from bftslam.errors import CliError, RunFailure
+from node.transport.zenoh_adapter import (
+    TransportError,
+    ZenohConfigError,
+    ZenohSettings,
+    ZenohTransport,
+)
 
 
 def add_zenoh_flags(
@@ -50,9 +55,21 @@ def zenoh_settings(args: argparse.Namespace, default_mode: str | None = None) ->
     )
 
 
+def transport_failure(exc: TransportError) -> CliError:
+    """The command-line error for ``exc``: a usage error (exit 2) for a configuration zenoh
+    refuses, a ``RunFailure`` (exit 1) for a session that cannot open (no router answers, an
+    endpoint in use)."""
+    if isinstance(exc, ZenohConfigError):
+        return CliError(str(exc))
+    return RunFailure(str(exc))
+
+
 def open_transport(args: argparse.Namespace) -> ZenohTransport:
-    """Open a Zenoh session from the flags; one-line ``CliError`` when it cannot."""
+    """Open a Zenoh session from the flags; one-line ``CliError`` / ``RunFailure`` when it
+    cannot (see ``transport_failure``)."""
     try:
         return ZenohTransport(zenoh_settings(args))
-    except (TransportError, ValueError) as exc:
+    except TransportError as exc:
+        raise transport_failure(exc) from exc
+    except ValueError as exc:
         raise CliError(str(exc)) from exc
