@@ -22,32 +22,53 @@ from contracts import (
 )
 from contracts.batch import StreamOutcome, evaluate_stream
 
+CONTRACT_PARAM_HELP = {
+    "security_threshold": "security level at which a loop closure is validated",
+    "translation_tolerance": "metres: largest translation of a triangle's cycle residual",
+    "rotation_tolerance": "radians: largest wrapped rotation of a triangle's cycle residual",
+    "chi2_threshold": "chi-square gate when covariances are given; 0 disables",
+    "initial_balance": "tokens every robot starts with",
+    "stake": "tokens a proposal costs its sender, given back when it is validated",
+    "reward": "tokens a sender earns on top of its stake when its proposal is validated",
+}
+"""Help of each ``ContractParams`` field's flag (``contract replay``, ``genesis``)."""
+
 
 def add_contract_param_flags(parser: argparse.ArgumentParser) -> None:
     """Add one flag per contract parameter, defaulting to ``ContractParams()``."""
     d = ContractParams()
-    parser.add_argument("--security-threshold", type=int, default=d.security_threshold)
+    h = CONTRACT_PARAM_HELP
+    parser.add_argument(
+        "--security-threshold",
+        type=int,
+        default=d.security_threshold,
+        help=h["security_threshold"] + " (default %(default)s)",
+    )
     parser.add_argument(
         "--translation-tolerance",
         type=float,
         default=d.translation_tolerance,
-        help="metres (default %(default)s)",
+        help=h["translation_tolerance"] + " (default %(default)s)",
     )
     parser.add_argument(
         "--rotation-tolerance",
         type=float,
         default=d.rotation_tolerance,
-        help="radians (default %(default)s)",
+        help=h["rotation_tolerance"] + " (default %(default)s)",
     )
     parser.add_argument(
         "--chi2-threshold",
         type=float,
         default=d.chi2_threshold,
-        help="chi-square gate when covariances are given; 0 disables",
+        help=h["chi2_threshold"] + " (default %(default).2f)",
     )
-    parser.add_argument("--initial-balance", type=int, default=d.initial_balance)
-    parser.add_argument("--stake", type=int, default=d.stake)
-    parser.add_argument("--reward", type=int, default=d.reward)
+    for name in ("initial_balance", "stake", "reward"):
+        parser.add_argument(
+            "--" + name.replace("_", "-"),
+            type=int,
+            default=getattr(d, name),
+            help=h[name] + " (default %(default)s)",
+        )
 
 
 def contract_params_from_args(args: argparse.Namespace) -> ContractParams:
@@ -68,7 +89,11 @@ def contract_params_from_args(args: argparse.Namespace) -> ContractParams:
 
 def register(subparsers: Any) -> None:
     """Add ``contract replay``."""
-    contract = subparsers.add_parser("contract", help="run the loop-closure contract offline")
+    contract = subparsers.add_parser(
+        "contract",
+        help="run the loop-closure contract offline",
+        description="Run the loop-closure contract offline, as every node runs it.",
+    )
     sub = contract.add_subparsers(dest="contract_command", required=True, metavar="ACTION")
     replay = sub.add_parser(
         "replay",

@@ -21,7 +21,12 @@ TOKEN_ENV = "BFTSLAM_DASHBOARD_TOKEN"
 
 def register(subparsers: Any) -> None:
     """Add the ``dashboard`` subcommand."""
-    p = subparsers.add_parser("dashboard", help="serve the web dashboard (live or a recording)")
+    p = subparsers.add_parser(
+        "dashboard",
+        help="serve the web dashboard (live or a recording)",
+        description="Serve the web dashboard at http://HOST:PORT/ (REST API under /api, OpenAPI "
+        "at /docs), live from a swarm over Zenoh or from a recording (--mcap).",
+    )
     p.add_argument("--swarm", metavar="NAME", help="swarm id (required live)")
     add_zenoh_flags(p, mode_flag="--mode", mode_help="zenoh mode (default: client)")
     p.add_argument("--mcap", metavar="FILE", help="serve this recording instead of a live swarm")

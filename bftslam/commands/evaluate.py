@@ -12,7 +12,13 @@ from bftslam.evaluation.run import RunDataError, evaluate, headline, load_run, w
 
 def register(subparsers: Any) -> None:
     """Add the ``evaluate`` subcommand."""
-    p = subparsers.add_parser("evaluate", help="evaluate a recorded run (MCAP)")
+    p = subparsers.add_parser(
+        "evaluate",
+        help="evaluate a recorded run (MCAP)",
+        description="Evaluate a recorded run: APE of a node's map against ground truth, map "
+        "coverage and contract metrics. Writes summary.json, TUM trajectories (tum/), graph.g2o, "
+        "trajectories.png and ape_box.png into --out and prints the headline.",
+    )
     p.add_argument("recording", metavar="RUN.mcap", help="recording of `bftslam record`")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument(

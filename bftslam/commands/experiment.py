@@ -21,6 +21,9 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "experiment",
         help="run an experiment suite in process (thesis, collusion, scale or a TOML file)",
+        description="Run an experiment suite in process: the same simulator, node, ledger, "
+        "contract and PGO code on an in-memory bus, one worker process per job, bit-reproducible "
+        "per seed. Writes results.csv, results.json, figures/ and report.md into --out.",
     )
     p.add_argument(
         "suite", metavar="SUITE", help=f"shipped suite ({', '.join(suite_names())}) or TOML file"

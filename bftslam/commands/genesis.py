@@ -8,6 +8,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from bftslam.commands.contract import CONTRACT_PARAM_HELP
 from bftslam.errors import CliError
 from contracts import ContractError, ContractParams
 from node import crypto
@@ -17,14 +18,26 @@ from node.genesis import Genesis, save_genesis
 
 def register(subparsers: Any) -> None:
     """Add the ``genesis`` subcommand."""
-    p = subparsers.add_parser("genesis", help="write a genesis file")
+    p = subparsers.add_parser(
+        "genesis",
+        help="write a genesis file",
+        description="Write a swarm's genesis file: its authorities (from key files, or N "
+        "robots with INSECURE development keys), consensus timing and contract parameters. "
+        "Every node of the swarm starts from the same file.",
+    )
     p.add_argument("--out", required=True, help="genesis JSON file to write")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--keys", nargs="+", metavar="KEY.json", help="authority key files")
     src.add_argument("--robots", type=int, metavar="N", help="N robots with INSECURE dev keys")
     p.add_argument("--keys-dir", help="with --robots: where to write the dev key files")
     p.add_argument("--swarm", default="dev", help="swarm id (default: dev)")
-    p.add_argument("--block-period", type=float, default=5.0, metavar="S")
+    p.add_argument(
+        "--block-period",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="simulated seconds between blocks (default %(default)s)",
+    )
     p.add_argument(
         "--signer-limit",
         type=int,
@@ -32,13 +45,32 @@ def register(subparsers: Any) -> None:
         metavar="L",
         help="sign at most one of L consecutive blocks (default floor(N/2)+1)",
     )
-    p.add_argument("--out-of-turn-delay", type=float, default=1.0, metavar="S")
-    p.add_argument("--genesis-time", type=float, default=0.0, metavar="S")
+    p.add_argument(
+        "--out-of-turn-delay",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="extra seconds an out-of-turn signer waits per rank behind the in-turn one "
+        "(default %(default)s)",
+    )
+    p.add_argument(
+        "--genesis-time",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="timestamp of the genesis block, simulated seconds (default %(default)s)",
+    )
     group = p.add_argument_group("contract parameters")
+    defaults = ContractParams()
     for f in fields(ContractParams):
         kind = int if f.type in (int, "int") else float
         group.add_argument(
-            "--" + f.name.replace("_", "-"), type=kind, default=None, dest="cp_" + f.name
+            "--" + f.name.replace("_", "-"),
+            type=kind,
+            default=None,
+            dest="cp_" + f.name,
+            metavar=kind.__name__.upper(),
+            help=f"{CONTRACT_PARAM_HELP[f.name]} (default {getattr(defaults, f.name):g})",
         )
     p.set_defaults(func=run)
 

@@ -12,7 +12,12 @@ from node import crypto
 
 def register(subparsers: Any) -> None:
     """Add the ``keygen`` subcommand."""
-    p = subparsers.add_parser("keygen", help="generate a robot's Ed25519 key file")
+    p = subparsers.add_parser(
+        "keygen",
+        help="generate a robot's Ed25519 key file",
+        description="Generate a fresh random Ed25519 identity for one robot and write it as a "
+        "key file; print its public key (what `bftslam genesis --keys` puts in the genesis).",
+    )
     p.add_argument("--robot", type=int, required=True, help="robot id (0..65535)")
     p.add_argument("--out", required=True, help="key file to write (JSON, mode 0600)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")

@@ -14,9 +14,19 @@ from node.store import BlockStore
 
 def register(subparsers: Any) -> None:
     """Add the ``ledger`` subcommand group."""
-    p = subparsers.add_parser("ledger", help="inspect a node's ledger store")
+    p = subparsers.add_parser(
+        "ledger",
+        help="inspect a node's ledger store",
+        description="Inspect a node's ledger store (the SQLite file in its data directory).",
+    )
     sub = p.add_subparsers(dest="ledger_command", required=True, metavar="ACTION")
-    v = sub.add_parser("verify", help="re-check every signature, hash and state root")
+    v = sub.add_parser(
+        "verify",
+        help="re-check every signature, hash and state root",
+        description="Re-check a node's stored chain against the genesis: every block's "
+        "signature, hash and consensus rules, and every state root by re-executing the "
+        "transactions. Prints one line, ok or the first bad block (then exits with 1).",
+    )
     v.add_argument("db", metavar="DB", help="the node's SQLite store")
     v.add_argument("--genesis", required=True, metavar="G", help="the swarm's genesis file")
     v.set_defaults(func=run_verify)

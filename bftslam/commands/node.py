@@ -22,7 +22,13 @@ from node.store import BlockStore
 
 def register(subparsers: Any) -> None:
     """Add ``node``."""
-    p = subparsers.add_parser("node", help="run one robot's node service over Zenoh")
+    p = subparsers.add_parser(
+        "node",
+        help="run one robot's node service over Zenoh",
+        description="Run one robot's node service over Zenoh until SIGINT or SIGTERM: its "
+        "ledger (SQLite in --data), the loop-closure contract, block production and its map. A "
+        "restarted node resumes from its data directory.",
+    )
     p.add_argument("--id", type=int, required=True, help="robot id (an authority of the genesis)")
     p.add_argument("--genesis", required=True, metavar="FILE", help="genesis JSON")
     p.add_argument("--key", required=True, metavar="FILE", help="this robot's key file")

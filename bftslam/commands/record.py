@@ -19,7 +19,12 @@ from node.transport.zenoh_adapter import TransportError, ZenohTransport
 
 def register(subparsers: Any) -> None:
     """Add the ``record`` subcommand."""
-    p = subparsers.add_parser("record", help="record a swarm's messages to an MCAP file")
+    p = subparsers.add_parser(
+        "record",
+        help="record a swarm's messages to an MCAP file",
+        description="Subscribe to bftslam/<swarm>/** and write every message to an MCAP file "
+        "until SIGINT or SIGTERM (or --duration), then finish the file and print a summary.",
+    )
     p.add_argument("--out", required=True, metavar="FILE", help="MCAP file to write")
     p.add_argument("--swarm", required=True, metavar="NAME", help="swarm id (genesis)")
     add_zenoh_flags(

@@ -12,7 +12,12 @@ from node.transport.zenoh_adapter import TransportError, run_router
 
 def register(subparsers: Any) -> None:
     """Add the ``router`` subcommand."""
-    p = subparsers.add_parser("router", help="run a Zenoh router until SIGINT/SIGTERM")
+    p = subparsers.add_parser(
+        "router",
+        help="run a Zenoh router until SIGINT/SIGTERM",
+        description="Run a Zenoh router, the rendezvous the swarm's processes connect to as "
+        "clients, until SIGINT or SIGTERM.",
+    )
     p.add_argument(
         "--listen",
         action="append",

@@ -34,7 +34,13 @@ from simulator.simulation import Simulation
 
 def register(subparsers: Any) -> None:
     """Add ``simulate``."""
-    p = subparsers.add_parser("simulate", help="run the simulator and publish over Zenoh")
+    p = subparsers.add_parser(
+        "simulate",
+        help="run the simulator and publish over Zenoh",
+        description="Run the simulated world (robots, odometry, scenes, proximity) and publish "
+        "it over Zenoh, paced at --speed times real time. As a service: --forever, "
+        "--wait-for-nodes and --run-info.",
+    )
     p.add_argument("--swarm", required=True, help="swarm id (the genesis's)")
     p.add_argument(
         "--scenario",

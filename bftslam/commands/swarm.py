@@ -21,8 +21,14 @@ def register(subparsers: Any) -> None:
         "swarm",
         help="run a whole swarm on this machine (router, recorder, nodes, simulator), "
         "then evaluate it",
+        description="Run a whole swarm on this machine, one process per service over Zenoh: a "
+        "router, the recorder, the dashboard, one node per robot and the simulator; then "
+        "evaluate the recording. Everything lands in --out: run.mcap, genesis.json, keys/, "
+        "node<i>/, logs/ and evaluation/.",
     )
-    p.add_argument("--robots", type=int, default=d.robots)
+    p.add_argument(
+        "--robots", type=int, default=d.robots, help="how many robots (default %(default)s)"
+    )
     p.add_argument(
         "--byzantine",
         type=int,
@@ -34,7 +40,13 @@ def register(subparsers: Any) -> None:
         default=d.attack,
         help=f"attack of the Byzantine robots: {', '.join(ATTACK_KINDS)} (default %(default)s)",
     )
-    p.add_argument("--mode", choices=MODES, default=d.mode)
+    p.add_argument(
+        "--mode",
+        choices=MODES,
+        default=d.mode,
+        help="which loop closures enter the maps: those the contract validated (secured), "
+        "every one (unsecured), every one through GTSAM's GNC (gnc) (default %(default)s)",
+    )
     p.add_argument(
         "--duration",
         type=float,
@@ -48,7 +60,12 @@ def register(subparsers: Any) -> None:
         default=d.speed,
         help="simulated seconds per wall second (default %(default)s)",
     )
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=d.seed,
+        help="seed of the simulator and of the nodes (default %(default)s)",
+    )
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default runs/<date-time>)"
     )
