@@ -25,6 +25,10 @@ Zenoh 1.x behaviours this module relies on (checked against eclipse-zenoh 1.10):
 - A client session fails to open when no router is reachable; a peer opens and keeps retrying.
 - Config keys: ``mode``, ``listen/endpoints``, ``connect/endpoints``,
   ``scouting/multicast/enabled``; ``Config.get_json`` returns ``"null"`` for unset keys.
+- ``zenoh.init_log_from_env_or(level)`` installs zenoh's own (Rust) logger once per process: it
+  writes to stdout, filtered by ``RUST_LOG`` (e.g. ``debug``, ``zenoh::net=trace``) when set and
+  by ``level`` otherwise; ``NO_COLOR=1`` drops its colour codes. ``open_session`` calls it
+  (through ``init_zenoh_logging``) before the process's first session, with ``"error"``.
 """
 
 from __future__ import annotations
@@ -119,13 +123,34 @@ class ZenohSettings:
         return config
 
 
+_logging_lock = threading.Lock()
+_logging_initialised = False
+
+
+def init_zenoh_logging(default_level: str = "error") -> None:
+    """Turn on zenoh's log once per process: ``RUST_LOG`` when set, else ``default_level``.
+
+    Later calls do nothing (the first one wins). Zenoh writes its log lines to stdout.
+    """
+    global _logging_initialised
+    with _logging_lock:
+        if _logging_initialised:
+            return
+        _logging_initialised = True
+        zenoh.init_log_from_env_or(default_level)
+
+
 def _get(config: Any, key: str) -> Any:
     """The value of ``key`` in a ``zenoh.Config`` (``None`` when unset)."""
     return json.loads(config.get_json(key))
 
 
 def open_session(settings: ZenohSettings) -> Any:
-    """``zenoh.open`` with ``settings``; raise ``ZenohConfigError`` / ``TransportError``."""
+    """``zenoh.open`` with ``settings``; raise ``ZenohConfigError`` / ``TransportError``.
+
+    The first call of a process turns on zenoh's log (``init_zenoh_logging``).
+    """
+    init_zenoh_logging()
     config = settings.to_config()
     try:
         return zenoh.open(config)
