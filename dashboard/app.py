@@ -21,7 +21,10 @@ Routes (thin routers per resource in ``dashboard.routers``)::
 Every endpoint only reads; there is none that changes anything.
 
 Unknown nodes, blocks and transactions are 404 with a ``detail``; invalid parameters 422. With
-``token`` set, ``/api/*`` requires ``Authorization: Bearer <token>`` (or ``?token=``).
+``token`` set, ``/api/*`` requires ``Authorization: Bearer <token>`` (the ``HTTPBearer`` scheme
+of the OpenAPI document; 401 otherwise). The page asks for the token once and keeps it in the
+tab's ``sessionStorage``; a link may carry it in its fragment, ``/#token=...``, which browsers
+never send to the server.
 """
 
 from __future__ import annotations
@@ -71,7 +74,7 @@ def create_app(
     app.state.read_model = read_model
     app.state.token = token or None
     app.include_router(health.router)
-    api = [Depends(require_token)]
+    api = [Depends(require_token)] if app.state.token is not None else []
     for module in (nodes, reputation, maps, proximity, consensus, run):
         app.include_router(module.router, dependencies=api)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")

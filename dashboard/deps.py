@@ -6,6 +6,7 @@ import hmac
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from dashboard.read_model import NodeSnapshot, ReadModel
 
@@ -19,15 +20,24 @@ def get_read_model(request: Request) -> ReadModel:
 ReadModelDep = Annotated[ReadModel, Depends(get_read_model)]
 
 
-def require_token(request: Request) -> None:
-    """With a token configured, demand ``Authorization: Bearer <token>`` or ``?token=``."""
+bearer = HTTPBearer(
+    auto_error=False,  # our own 401 below, and none at all when no token is configured
+    description="The dashboard's token (`bftslam dashboard --token`, "
+    "$BFTSLAM_DASHBOARD_TOKEN), sent as `Authorization: Bearer <token>`.",
+)
+"""The security scheme of ``/api`` (OpenAPI: ``HTTPBearer``); never a query parameter, which
+would end up in access logs and browser histories."""
+
+
+def require_token(
+    request: Request,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
+) -> None:
+    """With a token configured, demand ``Authorization: Bearer <token>``; 401 otherwise."""
     expected: str | None = request.app.state.token
     if expected is None:
         return
-    given = request.query_params.get("token")
-    header = request.headers.get("authorization", "")
-    if header.lower().startswith("bearer "):
-        given = header[7:].strip()
+    given = None if credentials is None else credentials.credentials
     if given is None or not hmac.compare_digest(given.encode(), expected.encode()):
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,

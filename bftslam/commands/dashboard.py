@@ -35,7 +35,8 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--token",
         default=os.environ.get(TOKEN_ENV),
-        help=f"require this bearer token on /api (default: ${TOKEN_ENV}; none)",
+        help=f'require this bearer token on /api, sent as "Authorization: Bearer TOKEN" '
+        f"(default: ${TOKEN_ENV}; none)",
     )
     p.set_defaults(func=run)
 

@@ -9,15 +9,27 @@ const LC_STYLE = {  // loop-closure edges on the map: colour, dash, width
   pending: { colour: "#d29922", dash: [3, 3], width: 2 },
   refused: { colour: "#f85149", dash: [8, 4], width: 2 },
 };
-const TOKEN = new URLSearchParams(location.search).get("token");
+// The API's bearer token (when the dashboard has one), typed once into the header's form or
+// given in the link's fragment (/#token=...: browsers never send fragments to the server),
+// kept in this tab's sessionStorage and sent as an Authorization header, never in a URL.
+const TOKEN_KEY = "bftslam.dashboard.token";
+const fromLink = new URLSearchParams(location.hash.slice(1)).get("token");
+if (fromLink) {
+  sessionStorage.setItem(TOKEN_KEY, fromLink);
+  history.replaceState(null, "", location.pathname + location.search);
+}
 const COLOURS = ["#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2", "#edc948",
                  "#b07aa1", "#ff9da7", "#9c755f", "#bab0ac"];
 const colour = (robot) => COLOURS[robot % COLOURS.length];
 const state = { node: null, byzantine: new Set(), lcStatus: "" };
 
+class Unauthorized extends Error {}
+
 async function api(path) {
-  const headers = TOKEN ? { Authorization: `Bearer ${TOKEN}` } : {};
+  const token = sessionStorage.getItem(TOKEN_KEY);
+  const headers = token ? { Authorization: `Bearer ${token}` } : {};
   const r = await fetch(path, { headers });
+  if (r.status === 401) throw new Unauthorized(token ? "wrong token" : "token needed");
   if (r.status === 404) return null;
   if (!r.ok) throw new Error(`${path}: HTTP ${r.status}`);
   return r.json();
@@ -249,12 +261,33 @@ async function poll() {
     renderLoopClosures(lcs);
     renderBlocks(blocks);
     conn.textContent = `live · ${health.messages} msgs`; conn.className = "badge ok";
+    document.getElementById("token-form").hidden = true;
   } catch (err) {
     conn.textContent = `error: ${err.message}`; conn.className = "badge bad";
-  } finally {
-    setTimeout(poll, Math.max(0, POLL_MS - (Date.now() - started)));
+    if (err instanceof Unauthorized) {  // wait for the token form instead of polling
+      conn.textContent = err.message;
+      askForToken();
+      return;
+    }
   }
+  setTimeout(poll, Math.max(0, POLL_MS - (Date.now() - started)));
 }
+
+function askForToken() {
+  const form = document.getElementById("token-form");
+  form.hidden = false;
+  document.getElementById("token").focus();
+}
+
+document.getElementById("token-form").addEventListener("submit", (e) => {
+  e.preventDefault();
+  const input = document.getElementById("token");
+  sessionStorage.setItem(TOKEN_KEY, input.value.trim());
+  input.value = "";
+  document.getElementById("token-form").hidden = true;
+  document.getElementById("conn").textContent = "connecting…";
+  poll();
+});
 
 document.getElementById("robot-picker").addEventListener("change", (e) => {
   state.node = +e.target.value;

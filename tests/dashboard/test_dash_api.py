@@ -306,7 +306,34 @@ def test_token_protects_the_api_only(model):
         assert c.get("/api/nodes").status_code == 401
         assert c.get("/api/nodes", headers={"Authorization": "Bearer nope"}).status_code == 401
         assert c.get("/api/nodes", headers={"Authorization": "Bearer s3cret"}).status_code == 200
-        assert c.get("/api/consensus?token=s3cret").status_code == 200
+        assert c.get("/api/nodes", headers={"Authorization": "Basic s3cret"}).status_code == 401
+        unauthorised = c.get("/api/consensus")
+        assert unauthorised.headers["www-authenticate"] == "Bearer"
+
+
+def test_a_token_in_the_query_string_no_longer_authenticates(model):
+    """Query strings end up in access logs and browser histories: only the header counts."""
+    with TestClient(create_app(model, token="s3cret")) as c:
+        assert c.get("/api/consensus", params={"token": "s3cret"}).status_code == 401
+        assert c.get("/api/nodes?token=s3cret").status_code == 401
+        header = {"Authorization": "Bearer s3cret"}
+        assert c.get("/api/nodes?token=wrong", headers=header).status_code == 200
+
+
+def test_openapi_shows_the_bearer_scheme_only_when_a_token_is_required(model):
+    with TestClient(create_app(model, token="s3cret")) as c:
+        schema = c.get("/openapi.json").json()
+    scheme = schema["components"]["securitySchemes"]["HTTPBearer"]
+    assert scheme["type"] == "http" and scheme["scheme"] == "bearer"
+    assert "Authorization: Bearer" in scheme["description"]
+    api = {p: item for p, item in schema["paths"].items() if p.startswith("/api")}
+    assert len(api) >= 8
+    for path, item in api.items():
+        assert all(op["security"] == [{"HTTPBearer": []}] for op in item.values()), path
+    assert "security" not in schema["paths"]["/healthz"]["get"]
+    with TestClient(create_app(model)) as c:
+        open_schema = c.get("/openapi.json").json()
+    assert "securitySchemes" not in open_schema.get("components", {})
 
 
 def test_empty_model_serves_every_endpoint_without_500():

@@ -144,3 +144,102 @@ def test_page_draws_the_live_swarm(live_swarm, tmp_path):
         browser.close()
     assert (tmp_path / "dashboard.png").stat().st_size > 10_000
     print(f"screenshot {tmp_path / 'dashboard.png'}; redraws/s {rate:.2f}; loop closures {lcs}")
+
+
+@pytest.fixture(scope="module")
+def recording(dense_run, tmp_path_factory):
+    """The shared in-process run (conftest.dense_run) as an MCAP recording."""
+    from bftslam.recorder import RunWriter, decode_payload
+    from node.keys import Keys
+
+    result, messages = dense_run
+    path = tmp_path_factory.mktemp("recording") / "run.mcap"
+    keys = Keys(result.genesis.swarm)
+    with RunWriter(path) as writer:
+        meta = {"type": "run", "v": 1, "robots": 8, "byzantine": [6, 7], "attack": "constant:9"}
+        writer.write(keys.swarm_topic("run"), meta, 10**9)
+        for i, (key, payload, _t) in enumerate(messages, start=1):
+            writer.write(key, decode_payload(keys.parse(key)[1], payload), 10**9 + i)
+    return path
+
+
+@pytest.fixture
+def dashboard_with_token(recording):
+    """``bftslam dashboard --mcap`` with its token from ``$BFTSLAM_DASHBOARD_TOKEN``."""
+    import os
+
+    port = free_port()
+    env = {**os.environ, "BFTSLAM_DASHBOARD_TOKEN": "s3cret"}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bftslam",
+            "dashboard",
+            "--mcap",
+            str(recording),
+            "--port",
+            str(port),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 90
+    while True:
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
+        try:
+            if httpx.get(f"{url}/healthz", timeout=1.0).json()["nodes"] == 8:
+                break
+        except (httpx.HTTPError, KeyError, ValueError):
+            pass
+        assert time.monotonic() < deadline, "the dashboard did not come up"
+        time.sleep(0.2)
+    yield url
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed")
+def test_page_asks_for_the_token_once_and_never_puts_it_in_a_url(dashboard_with_token, tmp_path):
+    url = dashboard_with_token
+    assert httpx.get(f"{url}/api/nodes", params={"token": "s3cret"}).status_code == 401
+    playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        requests = []
+        page.on("request", lambda r: requests.append((r.url, r.headers.get("authorization"))))
+        page.goto(url + "/")
+        page.wait_for_selector("#token-form", state="visible", timeout=30_000)
+        assert page.text_content("#conn") == "token needed"
+        page.screenshot(path=str(tmp_path / "dashboard-token-prompt.png"))
+        page.fill("#token", "wrong")
+        page.click("#token-form button")
+        page.wait_for_function(
+            "() => document.querySelector('#conn').textContent === 'wrong token'", timeout=30_000
+        )
+        assert page.is_visible("#token-form")
+        page.fill("#token", "s3cret")
+        page.click("#token-form button")
+        page.wait_for_selector('canvas#map[data-robots="8"]', timeout=60_000)
+        assert page.is_hidden("#token-form")
+        page.reload()  # the tab keeps the token: no second prompt
+        page.wait_for_selector('canvas#map[data-robots="8"]', timeout=60_000)
+        assert page.is_hidden("#token-form")
+        page.screenshot(path=str(tmp_path / "dashboard-token.png"), full_page=True)
+        # a new tab has no token; a link may carry it in its fragment, dropped once read
+        link = browser.new_page()
+        link.on("request", lambda r: requests.append((r.url, r.headers.get("authorization"))))
+        link.goto(url + "/#token=s3cret")
+        link.wait_for_selector('canvas#map[data-robots="8"]', timeout=60_000)
+        assert link.url == url + "/" and link.is_hidden("#token-form")
+        browser.close()
+    api_calls = [(u, auth) for u, auth in requests if "/api/" in u]
+    assert all("s3cret" not in u for u, _ in requests)
+    assert api_calls and api_calls[-1][1] == "Bearer s3cret"
