@@ -594,7 +594,13 @@ def write_outputs(data: RunData, evaluation: RunEvaluation, out_dir: str | Path)
     written.append(graph_path)
     title = f"node {evaluation.node} ({evaluation.summary.get('mode')})"
     written.append(
-        plot_trajectories_ape(out / "trajectories.png", evaluation.ape, data.ground_truth, title)
+        plot_trajectories_ape(
+            out / "trajectories.png",
+            evaluation.ape,
+            data.ground_truth,
+            title,
+            byzantine=evaluation.summary.get("byzantine", ()),
+        )
     )
     written.append(plot_ape_boxplot(out / "ape_box.png", evaluation.ape, f"APE per robot, {title}"))
     summary_path = out / "summary.json"
