@@ -37,6 +37,7 @@ from node.keys import Keys
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 from simulator.errors import ScenarioError
 from simulator.scenario import load_scenario
+from simulator.tiling import laid_out
 
 console = Console(stderr=True)
 
@@ -59,6 +60,8 @@ class SwarmOptions:
     out: Path = Path("runs/latest")
     swarm: str = "swarm"
     scenario: str = "thesis"
+    layout: str = "tiled"
+    """How ``--robots`` are placed: ``simulator.tiling.laid_out``."""
     signer_limit: int | None = None
     pgo_interval: float | None = None
     no_proximity_filter: bool = False
@@ -306,16 +309,19 @@ def prepare(opts: SwarmOptions) -> tuple[Path, Path]:
     return genesis_path, out / "keys"
 
 
-def _check_scenario(opts: SwarmOptions) -> None:
-    """Load the scenario as the simulator will (before any process starts); ``CliError``."""
+def _check_scenario(opts: SwarmOptions) -> str:
+    """Load and lay out the scenario as the simulator will (before any process starts); return
+    the layout line (``simulator.tiling.laid_out``); ``CliError``."""
     try:
         scenario = load_scenario(opts.scenario)
     except ScenarioError as exc:
         raise CliError(str(exc)) from exc
     try:
-        scenario.with_overrides(n_robots=opts.robots, duration_s=opts.duration)
+        scenario, layout = laid_out(scenario, opts.robots, opts.layout)
+        scenario.with_overrides(duration_s=opts.duration)
     except ScenarioError as exc:
         raise CliError(f"{opts.scenario} with --robots {opts.robots}: {exc}") from exc
+    return layout
 
 
 def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
@@ -332,7 +338,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         parse_attack(with_group(opts.attack, opts.byzantine_ids()))
     except AttackError as exc:
         raise CliError(f"--attack: {exc}") from exc
-    _check_scenario(opts)
+    layout = _check_scenario(opts)
     schedule = load_fault_schedule(
         opts.faults, opts.scenario, opts.robots, not opts.no_proximity_filter
     )
@@ -425,6 +431,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             f"{opts.attack if byzantine else ''}), mode {opts.mode}, router {endpoint}, "
             f"output {opts.out}"
         )
+        console.print(f"layout {layout}")
         _wait(
             lambda: len(watcher.seen()) == opts.robots, opts.startup_timeout_s, supervisor, watcher
         )
@@ -447,6 +454,8 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 str(opts.seed),
                 "--robots",
                 str(opts.robots),
+                "--layout",
+                opts.layout,
                 "--duration",
                 str(opts.duration),
                 "--speed",

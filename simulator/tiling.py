@@ -5,7 +5,11 @@ side (1 x 1, 2 x 1, 2 x 2, 4 x 2, ...: columns first, at most twice as many colu
 Every tile keeps its interior walls, scenes (renamed ``<tile>:<scene>``, descriptors made
 unique the same way) and initial poses shifted by the tile's offset; the outer walls enclose
 the whole grid and no wall separates neighbouring tiles, so robots, walls and scenes per square
-metre stay those of ``base``.
+metre stay those of ``base``. A base without starting poses gives a tiled scenario without them
+(seeded random placement over the whole grid).
+
+``laid_out(base, n_robots, layout)`` holds any robot count: the smallest such grid, with the
+first ``n_robots`` tiled starting poses or seeded random placement (``bftslam swarm --robots``).
 """
 
 from __future__ import annotations
@@ -34,8 +38,6 @@ def tiled_scenario(base: Scenario, n_robots: int) -> Scenario:
         raise ScenarioError(
             f"n_robots {n_robots} must be a multiple of the base scenario's {base.n_robots}"
         )
-    if not base.initial_poses:
-        raise ScenarioError("tiling needs a base scenario with explicit initial_poses")
     columns, rows = tile_grid(n_robots // base.n_robots)
     x0, y0, x1, y1 = base.arena
     width, height = x1 - x0, y1 - y0
@@ -60,3 +62,51 @@ def tiled_scenario(base: Scenario, n_robots: int) -> Scenario:
         scenes=tuple(scenes),
         initial_poses=tuple(poses),
     )
+
+
+LAYOUTS = ("tiled", "random")
+"""How ``laid_out`` places ``n`` robots: the base's starting poses, tiled; or seeded random."""
+
+
+def laid_out(base: Scenario, n_robots: int, layout: str = "tiled") -> tuple[Scenario, str]:
+    """``base`` holding ``n_robots``, and one line saying how the robots were placed.
+
+    The arena is ``base``'s tiled ``t`` times, ``t`` the smallest power of two with
+    ``t * base.n_robots >= n_robots`` (1 when ``n_robots <= base.n_robots``), so the density of
+    walls and scenes is ``base``'s. ``tiled``: the first ``n_robots`` of the tiled starting
+    poses (all of them, exactly the experiment suites' layout, when ``n_robots`` is
+    ``t * base.n_robots``). ``random``: seeded random placement in free space of that arena
+    (the simulator's placement for a scenario without ``initial_poses``), as is any base that
+    has no starting poses. Raises ``ScenarioError``.
+    """
+    if layout not in LAYOUTS:
+        raise ScenarioError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    if n_robots < 1:
+        raise ScenarioError(f"n_robots must be >= 1, got {n_robots}")
+    if n_robots == base.n_robots and (layout == "tiled" or not base.initial_poses):
+        placed = "its starting poses" if base.initial_poses else "seeded random placement"
+        return base, f"{base.name}: {n_robots} robots, {placed}"
+    tiles = 1
+    while tiles * base.n_robots < n_robots:
+        tiles *= 2
+    grid = tiled_scenario(base, tiles * base.n_robots)
+    if layout == "random" or not base.initial_poses:
+        return (
+            grid.with_overrides(n_robots=n_robots, initial_poses=()),
+            f"{base.name}: {n_robots} robots, seeded random placement{_grid_text(tiles)}",
+        )
+    if n_robots == grid.n_robots:
+        placed = f"its {base.n_robots} starting poses in every tile (the experiment suites' layout)"
+    else:
+        placed = f"the first {n_robots} of its {grid.n_robots} starting poses"
+    return (
+        grid.with_overrides(n_robots=n_robots, initial_poses=grid.initial_poses[:n_robots]),
+        f"{base.name}: {n_robots} robots{_grid_text(tiles)}, {placed}",
+    )
+
+
+def _grid_text(tiles: int) -> str:
+    if tiles == 1:
+        return ""
+    columns, rows = tile_grid(tiles)
+    return f" in the arena tiled {columns} x {rows}"

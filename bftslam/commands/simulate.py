@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 import threading
 import time
 from pathlib import Path
@@ -30,6 +31,7 @@ from simulator.keyframe_log import serve_keyframe_log
 from simulator.publishing import key_for
 from simulator.scenario import Scenario, load_scenario
 from simulator.simulation import Simulation
+from simulator.tiling import LAYOUTS, laid_out
 
 
 def register(subparsers: Any) -> None:
@@ -43,7 +45,19 @@ def register(subparsers: Any) -> None:
         help="scenario TOML file or shipped name (default %(default)s)",
     )
     p.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
-    p.add_argument("--robots", type=int, default=None, help="override the robot count")
+    p.add_argument(
+        "--robots",
+        type=int,
+        default=None,
+        help="robot count: the scenario's arena tiled to hold them (simulator/tiling.py)",
+    )
+    p.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        default="tiled",
+        help="with --robots: the scenario's starting poses tiled (default), or seeded random "
+        "placement",
+    )
     p.add_argument(
         "--duration",
         type=float,
@@ -93,15 +107,16 @@ def faults_from_args(args: argparse.Namespace, scenario: Scenario) -> FaultSched
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """Load the scenario and apply the overrides; one-line ``CliError`` on a bad file."""
+    """Load the scenario, lay it out for ``--robots`` (``simulator.tiling.laid_out``: printed on
+    stderr) and apply ``--duration``; one-line ``CliError`` on a bad file."""
     try:
         scenario = load_scenario(args.scenario)
-        overrides: dict[str, Any] = {}
         if args.robots is not None:
-            overrides["n_robots"] = args.robots
+            scenario, layout = laid_out(scenario, args.robots, args.layout)
+            print(f"simulate: layout {layout}", file=sys.stderr, flush=True)
         if args.duration is not None:
-            overrides["duration_s"] = args.duration
-        return scenario.with_overrides(**overrides) if overrides else scenario
+            scenario = scenario.with_overrides(duration_s=args.duration)
+        return scenario
     except ScenarioError as exc:
         raise CliError(str(exc)) from exc
 

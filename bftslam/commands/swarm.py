@@ -11,6 +11,7 @@ from typing import Any
 from bftslam.swarm import SwarmOptions, run_swarm
 from node.attacks import ATTACK_KINDS
 from node.runtime import MODES
+from simulator.tiling import LAYOUTS
 
 
 def register(subparsers: Any) -> None:
@@ -21,7 +22,20 @@ def register(subparsers: Any) -> None:
         help="run a whole swarm on this machine (router, recorder, nodes, simulator), "
         "then evaluate it",
     )
-    p.add_argument("--robots", type=int, default=d.robots)
+    p.add_argument(
+        "--robots",
+        type=int,
+        default=d.robots,
+        help="3..64; the scenario's arena is tiled to hold them (default %(default)s)",
+    )
+    p.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        default=d.layout,
+        help="tiled: the scenario's starting poses, tiled as the scale suite does (the first "
+        "N of the smallest tiling that holds N); random: seeded random placement in that "
+        "arena (default %(default)s)",
+    )
     p.add_argument(
         "--byzantine",
         type=int,
@@ -96,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         out=out,
         scenario=args.scenario,
+        layout=args.layout,
         signer_limit=args.signer_limit,
         pgo_interval=args.pgo_interval,
         no_proximity_filter=args.no_proximity_filter,

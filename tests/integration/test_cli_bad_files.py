@@ -225,12 +225,13 @@ def test_simulate_and_swarm_with_a_broken_scenario(
     assert not out.exists(), "the swarm checks the scenario before starting anything"
 
 
-def test_swarm_robot_count_against_the_thesis_scenario(
+def test_swarm_robot_counts_outside_3_to_64_are_refused(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "out"
-    code, err = run_cli(capsys, ["swarm", "--robots", "4", "--out", str(out), "--no-dashboard"])
-    assert_one_line(code, err, "thesis", "--robots 4", "initial_poses")
+    for robots in ("2", "65"):
+        code, err = run_cli(capsys, ["swarm", "--robots", robots, "--out", str(out)])
+        assert_one_line(code, err, "--robots must be between 3 and 64")
     assert not out.exists()
 
 
