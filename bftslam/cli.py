@@ -1,8 +1,10 @@
 """The ``bftslam`` command line: one subcommand module per topic under ``bftslam.commands``.
 
 Each command module exposes ``register(subparsers)`` which adds its parser and sets
-``func(args) -> int`` as the handler. Errors meant for the user are raised as ``CliError``
-and printed as one line ``bftslam: error: ...`` with exit code 2.
+``func(args) -> int`` as the handler; the module is named after its command, so a command line
+naming one imports only that module (``contract replay`` then starts without gtsam, zenoh or
+matplotlib), and any other (``--help``, a typo) registers them all. Errors meant for the user
+are raised as ``CliError`` and printed as one line ``bftslam: error: ...`` with exit code 2.
 """
 
 from __future__ import annotations
@@ -30,21 +32,24 @@ COMMAND_MODULES = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Return the top-level parser with every subcommand registered."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Return the top-level parser with ``command``'s subcommand registered, or every one
+    (``command`` ``None`` or not a command's name)."""
     parser = argparse.ArgumentParser(
         prog="bftslam",
         description="Byzantine fault-tolerant collaborative SLAM for robot swarms.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    chosen = [m for m in COMMAND_MODULES if m.rsplit(".", 1)[1] == command] or COMMAND_MODULES
+    for name in chosen:
         importlib.import_module(name).register(subparsers)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the process exit code."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     try:
         code = args.func(args)
