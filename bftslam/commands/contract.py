@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import sys
 from typing import Any
 
 import numpy as np
 
 from bftslam.errors import CliError
+from bftslam.replay_io import read_proposals, write_outcome
 from contracts import (
     ContractError,
     ContractParams,
-    InvalidProposal,
     LoopClosureContract,
     LoopClosureProposal,
     RefusalReason,
@@ -88,33 +87,6 @@ def register(subparsers: Any) -> None:
         "stream allows it",
     )
     replay.set_defaults(func=run_replay)
-
-
-def read_proposals(path: str) -> list[LoopClosureProposal]:
-    """Parse a JSON-lines file; raise ``CliError`` naming the first malformed line."""
-    try:
-        stream = sys.stdin if path == "-" else open(path, encoding="utf-8")  # noqa: SIM115
-    except OSError as exc:
-        raise CliError(f"{path}: cannot read: {exc.strerror}") from exc
-    proposals = []
-    with stream:
-        try:
-            for number, line in enumerate(stream, start=1):
-                if not line.strip():
-                    continue
-                try:
-                    proposals.append(LoopClosureProposal.from_dict(json.loads(line)))
-                except json.JSONDecodeError as exc:
-                    raise CliError(f"{path}: line {number}: invalid JSON: {exc.msg}") from exc
-                except ValueError:  # json's limit on the digits of an integer
-                    raise CliError(f"{path}: line {number}: number too long") from None
-                except RecursionError:
-                    raise CliError(f"{path}: line {number}: JSON nested too deeply") from None
-                except InvalidProposal as exc:
-                    raise CliError(f"{path}: line {number}: {exc}") from exc
-        except UnicodeDecodeError as exc:
-            raise CliError(f"{path}: not UTF-8 text") from exc
-    return proposals
 
 
 ENGINES = ("auto", "batch", "sequential")
@@ -193,6 +165,7 @@ def run_replay(args: argparse.Namespace) -> int:
     """Handler of ``contract replay``."""
     params = contract_params_from_args(args)
     result = replay(read_proposals(args.file), params, args.engine)
-    json.dump(result, sys.stdout, separators=(",", ":"))
-    sys.stdout.write("\n")
+    sys.stdout.flush()
+    write_outcome(result, sys.stdout.buffer)
+    sys.stdout.buffer.flush()
     return 0
