@@ -58,7 +58,11 @@ def robots_in_ground_truth(out: Path) -> set[int]:
     ("robots", "flags", "layout"),
     [
         (4, ("--scenario", "demo"), "demo: 4 robots, the first 4 of its 8 starting poses"),
-        (16, ("--scenario", "demo"), "demo: 16 robots in the arena tiled 2 x 1, its 8 starting poses in every tile"),
+        (
+            16,
+            ("--scenario", "demo"),
+            "demo: 16 robots in the arena tiled 2 x 1, its 8 starting poses in every tile",
+        ),
         (4, ("--layout", "random", "--scenario", "thesis"), "thesis: 4 robots, seeded random"),
     ],
 )
