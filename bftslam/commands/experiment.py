@@ -1,5 +1,6 @@
-"""``bftslam experiment SUITE [--seeds N] [--jobs J] [--out DIR]``: in-process experiment suites
-(``bftslam.experiment``): results.csv/json, figures and report.md."""
+"""``bftslam experiment SUITE [--seeds N] [--jobs J | --cluster ADDRESS] [--out DIR]``:
+in-process experiment suites (``bftslam.experiment``) on local workers or a Dask cluster:
+results.csv/json, figures and report.md."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from typing import Any
 from bftslam.errors import CliError
 from bftslam.experiment.figures import write_figures
 from bftslam.experiment.report import publish, write_report
-from bftslam.experiment.runner import run_suite
+from bftslam.experiment.runner import ClusterError, run_suite
 from bftslam.experiment.suite import SuiteError, load_suite, suite_names
 
 
@@ -28,6 +29,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seeds", type=_positive, default=None, help="seeds 1..N (default: suite's)")
     p.add_argument(
         "--jobs", type=_positive, default=None, help="worker processes (default: CPU count)"
+    )
+    p.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        default=None,
+        help="run on the Dask distributed cluster whose scheduler listens at ADDRESS "
+        "(e.g. tcp://10.0.0.1:8786; pip install 'bftslam[cluster]') instead of local workers",
     )
     p.add_argument(
         "--out",
@@ -79,12 +87,19 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"--duration must be > 0, got {args.duration}")
         studies = tuple(dataclasses.replace(s, duration_s=args.duration) for s in suite.studies)
         suite = dataclasses.replace(suite, studies=studies)
+    if args.cluster is not None and args.jobs is not None:
+        raise CliError("--jobs sizes the local pool; with --cluster the cluster's workers run")
     out = args.out or Path("experiments") / f"{suite.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CliError(f"{out}: cannot create the output folder: {exc.strerror or exc}") from exc
-    result = run_suite(suite, out, args.seeds, args.jobs, args.initial_loop_closures)
+    try:
+        result = run_suite(
+            suite, out, args.seeds, args.jobs, args.initial_loop_closures, cluster=args.cluster
+        )
+    except ClusterError as exc:
+        raise CliError(str(exc)) from exc
     figures = write_figures(result.rows, out)
     report = write_report(suite, result, figures, out)
     if args.publish is not None:

@@ -10,18 +10,26 @@
 
 A run that raises is reported with its seed and becomes rows with ``error`` set; the suite goes
 on. Workers are spawned (not forked) so no state leaks between runs.
+
+``cluster=ADDRESS`` runs the same ``_work`` calls on an existing Dask distributed cluster
+(``tcp://host:8786``; ``bftslam[cluster]``) instead of the local pool: every run is a seeded,
+self-contained in-process swarm, so its outcome does not depend on where it ran, and the rows
+are the local pool's but for the three timing columns. Workers should run one thread each
+(``dask worker --nthreads 1``): a run is pure Python and holds the GIL.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import multiprocessing
 import os
 import time
 import traceback
-from collections.abc import Callable
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +40,14 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from bftslam.experiment.results import failed_rows, row_of, write_results
 from bftslam.experiment.single import RunOutcome, run_one
 from bftslam.experiment.suite import RunSpec, Suite
+
+
+class ClusterError(Exception):
+    """The Dask cluster cannot be used (not installed, no scheduler at the address)."""
+
+
+CONNECT_TIMEOUT_S = 20.0
+"""Wall seconds to wait for the Dask scheduler to answer."""
 
 
 @dataclass(frozen=True)
@@ -78,10 +94,13 @@ def run_suite(
     initial_loop_closures: bool | None = None,
     console: Console | None = None,
     after_run: Callable[[RunSpec, RunOutcome | str], None] | None = None,
+    cluster: str | None = None,
 ) -> SuiteResult:
-    """Run every spec of ``suite`` on ``jobs`` worker processes (default: CPU count)."""
+    """Run every spec of ``suite`` on ``jobs`` worker processes (default: CPU count), or on the
+    Dask cluster whose scheduler listens at ``cluster`` (raises ``ClusterError``)."""
     start = time.perf_counter()
     specs = suite.runs(seeds, initial_loop_closures)
+    client = _connect(cluster) if cluster is not None else None
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(specs) or 1))
     console = console or Console(stderr=True)
     out.mkdir(parents=True, exist_ok=True)
@@ -109,30 +128,67 @@ def run_suite(
         TimeElapsedColumn(),
         TextColumn("{task.fields[last]}"),
     )
-    with Progress(*columns, console=console, transient=False) as progress:
-        task = progress.add_task(f"{suite.name} ({jobs} jobs)", total=len(specs), last="")
-        if jobs == 1:
-            for index, spec in enumerate(specs):
-                record(index, spec, _work(spec))
-                progress.update(task, advance=1, last=spec.run_id)
+    # Runs of one seed share a simulated world (``SwarmSpec.reuse_simulation``, a small
+    # per-worker cache): hand them out together.
+    order = sorted(range(len(specs)), key=lambda i: (specs[i].seed, i))
+    where = f"{jobs} jobs" if client is None else f"cluster {cluster}, {_describe(client)}"
+    with ExitStack() as stack, Progress(*columns, console=console, transient=False) as progress:
+        task = progress.add_task(f"{suite.name} ({where})", total=len(specs), last="")
+
+        def done(index: int, outcome: RunOutcome | str) -> None:
+            record(index, specs[index], outcome)
+            progress.update(task, advance=1, last=specs[index].run_id)
+
+        if client is None and jobs == 1:
+            for index in range(len(specs)):
+                done(index, _work(specs[index]))
         else:
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-                # Runs of one seed share a simulated world (``SwarmSpec.reuse_simulation``, a
-                # small per-worker cache): hand them out together.
-                order = sorted(range(len(specs)), key=lambda i: (specs[i].seed, i))
-                futures: dict[Future[RunOutcome | str], int] = {
-                    pool.submit(_work, specs[i]): i for i in order
+            futures: dict[Any, int]
+            completed: Callable[[Any], Iterable[Any]] = as_completed
+            if client is not None:
+                from distributed import as_completed as cluster_completed
+
+                stack.callback(client.close)
+                completed = functools.partial(cluster_completed, loop=client.loop)
+                futures = {
+                    client.submit(_work, specs[i], pure=False, key=f"{specs[i].run_id}-{i}"): i
+                    for i in order
                 }
-                for future in as_completed(futures):
-                    index = futures[future]
-                    spec = specs[index]
-                    try:
-                        outcome = future.result()
-                    except Exception as exc:
-                        outcome = f"worker failed: {type(exc).__name__}: {exc}"
-                    record(index, spec, outcome)
-                    progress.update(task, advance=1, last=spec.run_id)
+            else:
+                context = multiprocessing.get_context("spawn")
+                pool = stack.enter_context(
+                    ProcessPoolExecutor(max_workers=jobs, mp_context=context)
+                )
+                futures = {pool.submit(_work, specs[i]): i for i in order}
+            for future in completed(futures):
+                index = futures[future]
+                try:
+                    outcome = future.result()
+                except Exception as exc:
+                    outcome = f"worker failed: {type(exc).__name__}: {exc}"
+                done(index, outcome)
     rows = [row for i in sorted(rows_by_spec) for row in rows_by_spec[i]]
     write_results(rows, out)
     return SuiteResult(rows, failures, time.perf_counter() - start, out)
+
+
+def _connect(address: str) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``address``; ``ClusterError``."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ClusterError(
+            "--cluster needs Dask distributed: pip install 'bftslam[cluster]' "
+            "(on this machine and every worker's)"
+        ) from None
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ClusterError(f"no Dask scheduler answered at {address}: {exc}") from None
+
+
+def _describe(client: Any) -> str:
+    """``N workers, T threads`` of the cluster now."""
+    workers = client.scheduler_info().get("workers", {})
+    threads = sum(int(w.get("nthreads", 1)) for w in workers.values())
+    return f"{len(workers)} workers, {threads} threads"
