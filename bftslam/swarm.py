@@ -59,7 +59,10 @@ class SwarmOptions:
     seed: int = 1
     out: Path = Path("runs/latest")
     swarm: str = "swarm"
-    scenario: str = "thesis"
+    scenario: str = "demo"
+    """Shipped name or file; ``demo`` is the thesis scenario with every robot starting in one
+    row at a scene, so that validated loop closures appear within the first simulated minute
+    (``thesis``: the thesis's starting poses)."""
     layout: str = "tiled"
     """How ``--robots`` are placed: ``simulator.tiling.laid_out``."""
     signer_limit: int | None = None

@@ -65,7 +65,13 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default runs/<date-time>)"
     )
-    p.add_argument("--scenario", default=d.scenario, help="scenario file or shipped name")
+    p.add_argument(
+        "--scenario",
+        default=d.scenario,
+        help="scenario file or shipped name: demo (default: the thesis scenario with every "
+        "robot starting in a row at one scene, validated loop closures within a simulated "
+        "minute), thesis (the thesis's starting poses), ...",
+    )
     p.add_argument(
         "--faults",
         default=None,
