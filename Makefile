@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install lint test bench swarm compose-test clean
+.PHONY: install lint test bench swarm compose-up compose-test clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (bftslam needs Python 3.11)"; exit 2; }
@@ -28,6 +28,11 @@ bench: $(STAMP)
 
 swarm: $(STAMP)
 	$(BIN)/bftslam swarm
+
+# The compose swarm on a machine with a Docker Engine and Compose, registry or not: base image,
+# wheels, image, then `docker compose up swarm` (deploy/compose-up.sh; docs/deploy.md).
+compose-up: $(STAMP)
+	PYTHON_BIN=$(BIN)/python deploy/compose-up.sh
 
 # The compose swarm end to end (needs a Docker Engine with Compose; see docs/deploy.md).
 compose-test: $(STAMP)

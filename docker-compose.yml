@@ -1,8 +1,9 @@
 # A whole bftslam swarm in containers: a Zenoh router, the genesis (one-shot), eight robot
 # nodes with their own ledger volumes, the simulator, the recorder and the dashboard.
 #
-#   docker compose up swarm              # (or docker-compose up swarm) then open
-#                                        # http://localhost:8000/
+#   make compose-up                      # the first time: base image, wheels, image, then
+#                                        # `docker compose up swarm`; open http://localhost:8000/
+#   docker compose up swarm              # (or docker-compose up swarm) afterwards
 #   BYZANTINE=5 ATTACK=random:9 docker compose up swarm
 #   docker compose down -v               # stop and delete every container, network, volume
 #
@@ -13,7 +14,8 @@
 #   SPEED [10]             simulated seconds per wall second
 #   DURATION [forever]     simulated seconds, or forever (until the swarm is stopped)
 #   SEED [1]               seed of the simulator and of the nodes
-#   SCENARIO [thesis]      shipped name or a file in the image (/etc/bftslam/scenarios/dense.toml)
+#   SCENARIO [demo]        shipped name (demo: the thesis with every robot starting in a row at
+#                          one scene; thesis) or a file in the image (/etc/bftslam/scenarios/dense.toml)
 #   PGO_INTERVAL []        simulated seconds between map optimisations (default 60, gnc 600)
 #   PROXIMITY_FILTER [on]  off: every node hears every other (radio range ignored)
 #   SIGNER_LIMIT []        PoA signer limit (default floor(N/2)+1)
@@ -21,17 +23,24 @@
 #   ROUTER [tcp/router:7447]  the router's endpoint (another host's for multi-host runs)
 #   DASHBOARD_BIND [127.0.0.1]  DASHBOARD_PORT [8000]: where the dashboard is published
 #   BFTSLAM_DASHBOARD_TOKEN []  bearer token required on /api when set
-#   BFTSLAM_BASE_IMAGE [python:3.11-slim]  base image; without a registry build one with
-#                          deploy/base-image.sh (see docs/deploy.md)
+#   BFTSLAM_BASE_IMAGE     base image of the build, required: `make compose-up` picks one
+#                          (python:3.11-slim, or one built from Debian packages when no
+#                          registry answers) and writes it to .env (see docs/deploy.md)
+#   BFTSLAM_IMAGE [bftslam:latest]  the image every service runs
 # The keys are INSECURE development keys (derivable by anyone): simulations only.
 
+# Without BFTSLAM_BASE_IMAGE (environment or .env) compose stops before anything starts and
+# says what to run: there is no base image it could pull or build on a machine without a
+# registry.
 x-image: &image
-  image: bftslam:latest
+  image: ${BFTSLAM_IMAGE:-bftslam:latest}
   build:
     context: .
     dockerfile: deploy/Dockerfile
     args:
-      BASE_IMAGE: ${BFTSLAM_BASE_IMAGE:-python:3.11-slim}
+      BASE_IMAGE: ${BFTSLAM_BASE_IMAGE:?no base image set up on this machine yet. Run `make compose-up` once (base image, wheels, image, then the swarm); `docker compose up swarm` works after it}
+      WHEELS: ${BFTSLAM_WHEELS_DIR:-deploy/wheels}
+      BUILD_ID: ${BFTSLAM_BUILD_ID:-}
 
 x-env: &env
   SWARM: ${SWARM:-swarm}
@@ -42,7 +51,7 @@ x-env: &env
   SPEED: ${SPEED:-10}
   DURATION: ${DURATION:-forever}
   SEED: ${SEED:-1}
-  SCENARIO: ${SCENARIO:-thesis}
+  SCENARIO: ${SCENARIO:-demo}
   PGO_INTERVAL: ${PGO_INTERVAL:-}
   PROXIMITY_FILTER: ${PROXIMITY_FILTER:-on}
   SIGNER_LIMIT: ${SIGNER_LIMIT:-}

@@ -5,9 +5,14 @@
 #
 # BASE_IMAGE: any Debian-like image with Python 3.11 and its venv module; the second form uses
 # the local base that deploy/base-image.sh builds from Debian packages (no registry needed).
-# Dependencies: when deploy/wheels/ holds wheels (deploy/wheels.sh), they are installed offline
+# Dependencies: when $WHEELS holds wheels (deploy/wheels.sh), they are installed offline
 # and the build needs no network; otherwise pip fetches them from PyPI.
 ARG BASE_IMAGE=python:3.11-slim
+# WHEELS: the wheel folder in the build context (deploy/compose-up.sh; make compose-test uses
+# its own). BUILD_ID labels every image of one build (org.bftslam.build), so that whoever
+# built it can remove exactly those images, dangling stages included.
+ARG WHEELS=deploy/wheels
+ARG BUILD_ID=
 
 # Layers are cheap to copy but slow to commit on top of the large environment on some storage
 # drivers (fuse-overlayfs diffs the whole tree): so nothing RUNs after it is in place.
@@ -15,9 +20,11 @@ ARG BASE_IMAGE=python:3.11-slim
 # -- deps: a virtual environment with the dependencies only; cached until pyproject.toml or
 #    the wheels change.
 FROM ${BASE_IMAGE} AS deps
-LABEL org.bftslam.stage=deps
+ARG WHEELS
+ARG BUILD_ID
+LABEL org.bftslam.stage=deps org.bftslam.build=${BUILD_ID}
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
-COPY deploy/wheels/ /wheels/
+COPY ${WHEELS}/ /wheels/
 COPY pyproject.toml /src/pyproject.toml
 RUN set -eu; \
     python3 -m venv /opt/bftslam; \
@@ -30,9 +37,11 @@ print("\n".join(p["project"]["dependencies"]))' >/tmp/requirements.txt; \
 # -- app: bftslam itself, built in a small environment at the same path (so the console
 #    script's interpreter line is right) and installed into /out.
 FROM ${BASE_IMAGE} AS app
-LABEL org.bftslam.stage=app
+ARG WHEELS
+ARG BUILD_ID
+LABEL org.bftslam.stage=app org.bftslam.build=${BUILD_ID}
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
-COPY deploy/wheels/ /wheels/
+COPY ${WHEELS}/ /wheels/
 COPY pyproject.toml README.md /src/
 RUN set -eu; \
     python3 -m venv /opt/bftslam; \
@@ -53,7 +62,8 @@ RUN /opt/bftslam/bin/pip install -q --no-deps --no-build-isolation --no-index \
 # -- runtime: the base, settings and deploy files (rarely changed), the environment, then
 #    bftslam (a source change only redoes the last copy).
 FROM ${BASE_IMAGE}
-LABEL org.bftslam.stage=runtime
+ARG BUILD_ID
+LABEL org.bftslam.stage=runtime org.bftslam.build=${BUILD_ID}
 ENV PATH=/opt/bftslam/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 \

@@ -1,11 +1,14 @@
 #!/usr/bin/env bash
-# `make compose-test`: build the image, run the compose swarm, crash-restart one node and
-# partition two, check that the chains catch up and reconverge, tear everything down.
+# `make compose-test`: the documented path (`make compose-up`, i.e. deploy/compose-up.sh) from
+# nothing, then the swarm's checks, then everything this run created is removed.
 #
-# Uses `docker compose` or `docker-compose`, whichever is present. The base image is
-# $BFTSLAM_BASE_IMAGE when set, else python:3.11-slim when the engine has it, else a local one
-# built from Debian packages by deploy/base-image.sh (kept: later runs reuse it). Wheels are
-# prepared on the host (deploy/wheels.sh), so the build needs no network inside containers.
+# Every name is this run's own (id bftslamtest<pid>): the compose project, the image tag, the
+# base image tag, the wheel folder and the build label org.bftslam.build=<id>, so the run
+# starts as a fresh machine does (no base image, image or wheels of an earlier run or of anyone
+# else on the engine) and removes exactly what it made: its containers, volumes and network
+# (`down -v`), its images (dangling build stages included, found by the label), its base image
+# and wheels, and python:3.11-slim only if this run pulled it. Nothing is pruned.
+# Uses `docker compose` or `docker-compose`, whichever is present.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -22,27 +25,43 @@ else
 fi
 docker info >/dev/null 2>&1 || { say "error: no Docker Engine answers (docker info)"; exit 2; }
 
-# Never pull: machines without a registry would hang or fail on it.
-if [[ -z "${BFTSLAM_BASE_IMAGE:-}" ]]; then
-    if docker image inspect python:3.11-slim >/dev/null 2>&1; then
-        BFTSLAM_BASE_IMAGE=python:3.11-slim
-    else
-        BFTSLAM_BASE_IMAGE=$(deploy/base-image.sh)
+id=bftslamtest$$
+codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-local}")
+export COMPOSE_PROJECT_NAME=$id
+export BFTSLAM_IMAGE=$id:latest
+export BFTSLAM_BASE_TAG=$id-base:$codename
+export BFTSLAM_WHEELS_DIR=deploy/.wheels-$id
+export BFTSLAM_BUILD_ID=$id
+export BFTSLAM_ENV_FILE=none
+export BFTSLAM_BUILD_QUIET=1
+export PYTHON_BIN=$python
+had_slim=0
+if docker image inspect python:3.11-slim >/dev/null 2>&1; then had_slim=1; fi
+
+cleanup() {
+    local code=$?
+    "${compose[@]}" down -v --remove-orphans >/dev/null 2>&1 || true
+    docker image rm "$BFTSLAM_IMAGE" >/dev/null 2>&1 || true
+    # The build stages are dangling images with this run's label (their parents go with them).
+    local stages
+    stages=$(docker images -aq --filter "label=org.bftslam.build=$id" | sort -u)
+    if [[ -n "$stages" ]]; then
+        # shellcheck disable=SC2086
+        docker image rm $stages >/dev/null 2>&1 || true
     fi
-fi
-export BFTSLAM_BASE_IMAGE
+    docker image rm "$BFTSLAM_BASE_TAG" >/dev/null 2>&1 || true
+    if ((!had_slim)); then docker image rm python:3.11-slim >/dev/null 2>&1 || true; fi
+    rm -rf "$BFTSLAM_WHEELS_DIR"
+    local left
+    left=$(docker images -aq --filter "label=org.bftslam.build=$id"; docker images -q "$BFTSLAM_IMAGE"; docker images -q "$BFTSLAM_BASE_TAG")
+    if [[ -n "$left" ]]; then
+        say "error: images of this run are left: $(echo $left)"
+        code=1
+    else
+        say "removed every image, container, volume, network and wheel this run created"
+    fi
+    exit "$code"
+}
+trap cleanup EXIT
 
-start=$SECONDS
-deploy/wheels.sh "$python"
-# The project name keeps this run apart from a user's own `docker compose up` of the same file.
-project=bftslamtest$$
-say "building bftslam:latest on $BFTSLAM_BASE_IMAGE"
-# One service builds the image; every other service runs the same tag.
-COMPOSE_PROJECT_NAME=$project "${compose[@]}" build -q router
-say "image built in $((SECONDS - start)) s"
-# Superseded images of earlier builds (untagged runtime and app stages) would pile up on a CI
-# machine; the dependency stage stays as the cache of the next build.
-docker image prune -f --filter label=org.bftslam.stage=runtime >/dev/null
-docker image prune -f --filter label=org.bftslam.stage=app >/dev/null
-
-exec "$python" deploy/compose_test.py --project "$project" -- "${compose[@]}"
+"$python" deploy/compose_test.py --project "$id" -- "${compose[@]}"

@@ -1,9 +1,12 @@
-"""The checks of ``make compose-test`` against a running compose swarm (see compose-test.sh).
+"""The checks of ``make compose-test`` (see compose-test.sh, which names and cleans up).
 
     python deploy/compose_test.py --project NAME -- docker compose
 
-1. ``up -d swarm`` with the dense scenario; wait until the dashboard's REST API shows all eight
-   nodes on one growing chain.
+1. ``deploy/compose-up.sh --detach``: the documented ``make compose-up`` (base image, wheels,
+   image, ``up``) with the default scenario and speed; the dashboard's REST API must show a
+   validated loop closure (the time from ``up`` is printed against the 3 minutes the docs
+   promise), then all eight nodes on one growing chain (``PROXIMITY_FILTER=off`` here, so
+   that every chain follows every block).
 2. Stop one node container, read the chain its volume holds (``ledger verify`` in a one-off
    container), start it again: it must resume from that height and catch up.
 3. Disconnect two node containers from the network (their heads must freeze while the others
@@ -32,6 +35,12 @@ from typing import Any
 NODES = 8
 RESTARTED = 3
 PARTITIONED = (1, 5)
+FIRST_VALIDATED_S = 180.0
+"""The demo's promise: a validated loop closure on the dashboard within 3 minutes of ``up``
+(measured and printed, not asserted: a loaded machine is slower; ``WAIT_S`` is the limit)."""
+WAIT_S = 600.0
+UP_STARTS = "starting the swarm"
+"""What deploy/compose-up.sh prints when the image is built and ``up`` begins."""
 
 
 class CheckFailed(Exception):
@@ -61,9 +70,10 @@ class Swarm:
             **os.environ,
             "COMPOSE_PROJECT_NAME": project,
             "DASHBOARD_PORT": str(port),
-            # Everyone in radio range: chains agree closely, so convergence is quick to see.
-            "SCENARIO": "/etc/bftslam/scenarios/dense.toml",
-            "SPEED": os.environ.get("SPEED", "10"),
+            # Every node hears every block, so all eight chains agree closely and convergence
+            # after the restart and the partition is quick to see. Scenario and speed are the
+            # defaults a user gets.
+            "PROXIMITY_FILTER": "off",
         }
 
     def run(self, *args: str, check: bool = True, timeout: float = 300.0) -> str:
@@ -160,15 +170,53 @@ def converged_above(swarm: Swarm, height: int) -> Callable[[], tuple[bool, str]]
     return check
 
 
+def validated(swarm: Swarm) -> tuple[bool, str]:
+    """Does any node's contract hold a validated loop closure (as the dashboard shows it)?"""
+    best: dict[str, int] = {}
+    for node in swarm.get("/api/nodes") or []:
+        counts = swarm.get(f"/api/nodes/{node['id']}/loop-closures")["counts"]
+        if counts["validated"] > best.get("validated", -1):
+            best = counts
+    return bool(best) and best["validated"] > 0, f"loop closures {best or 'none yet'}"
+
+
 def step_up(swarm: Swarm) -> int:
-    """Bring the swarm up; wait for eight nodes on one growing chain; return its height."""
+    """``compose-up.sh --detach`` from nothing; a validated loop closure (how long after
+    ``up``); eight nodes on one growing chain; return its height."""
     t0 = time.monotonic()
-    swarm.run("up", "-d", "swarm", timeout=600)
-    log(f"containers up in {time.monotonic() - t0:.0f} s")
+    proc = subprocess.Popen(
+        ["deploy/compose-up.sh", "--detach"],
+        env=swarm.env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert proc.stdout is not None
+    up_at = None
+    tail: list[str] = []
+    for text in proc.stdout:
+        tail = [*tail[-20:], text.rstrip()]
+        if text.startswith("compose-up:") or text.startswith("base-image:") or "wheels:" in text:
+            log(f"{time.monotonic() - t0:4.0f} s  {text.rstrip()}")
+        if UP_STARTS in text and up_at is None:
+            up_at = time.monotonic()
+    if proc.wait() != 0 or up_at is None:
+        raise CheckFailed("deploy/compose-up.sh failed: " + " | ".join(tail[-5:]))
+    log(
+        f"make compose-up's steps took {up_at - t0:.0f} s, "
+        f"then up -d {time.monotonic() - up_at:.0f} s"
+    )
+    detail = wait_for("a validated loop closure", lambda: validated(swarm), WAIT_S)
+    took = time.monotonic() - up_at
+    verdict = "within" if took <= FIRST_VALIDATED_S else "NOT within"
+    log(
+        f"first validated loop closure on the dashboard {took:.0f} s after up "
+        f"({verdict} the documented {FIRST_VALIDATED_S:.0f} s): {detail}"
+    )
     detail = wait_for("8 agreeing nodes", lambda: agreement(swarm), 240)
     first = min(h["height"] for h in swarm.heads().values())
     detail = wait_for("the chain to grow", converged_above(swarm, first + 5), 120)
-    log(f"swarm converged {time.monotonic() - t0:.0f} s after up: {detail}")
+    log(f"swarm converged {time.monotonic() - up_at:.0f} s after up: {detail}")
     return first + 5
 
 

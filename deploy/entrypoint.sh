@@ -7,9 +7,9 @@
 set -euo pipefail
 
 # Defaults mirror `bftslam swarm` (bftslam/swarm.py), except SPEED and DURATION: a compose
-# swarm runs until it is stopped.
+# swarm runs until it is stopped (12 containers on a small machine: 10x, not 20x).
 : "${SWARM:=swarm}" "${ROBOTS:=8}" "${BYZANTINE:=2}" "${ATTACK:=constant:9}"
-: "${MODE:=secured}" "${SPEED:=10}" "${SEED:=1}" "${SCENARIO:=thesis}" "${DURATION:=forever}"
+: "${MODE:=secured}" "${SPEED:=10}" "${SEED:=1}" "${SCENARIO:=demo}" "${DURATION:=forever}"
 : "${PGO_INTERVAL:=}" "${PROXIMITY_FILTER:=on}" "${SIGNER_LIMIT:=}"
 : "${ROUTER:=tcp/router:7447}"
 SHARED=/shared

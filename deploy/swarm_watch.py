@@ -1,8 +1,9 @@
 """The ``swarm`` compose service: wait for the dashboard, then print one progress line a while.
 
 ``docker compose up swarm`` starts every service this one depends on and shows its output:
-where to open the dashboard, then simulated time, chain heights, head agreement and loop
-closures from the dashboard's REST API. Standard library only; stops on SIGTERM or SIGINT.
+where to open the dashboard, then simulated time, chain heights, head agreement, the loop
+closures of the node with the highest chain (validated / pending / refused) and reputations
+from the dashboard's REST API. Standard library only; stops on SIGTERM or SIGINT.
 
     python3 swarm_watch.py [--url http://dashboard:8000] [--every 10] [--public URL]
 """
@@ -33,6 +34,18 @@ def progress(base: str) -> str:
     if consensus["nodes"]:
         agree = "agree" if consensus["heads_agree"] else "differ"
         line += f"  heights {consensus['min_height']}-{consensus['max_height']}  heads {agree}"
+        heads = consensus.get("heads") or []
+        leader = max(heads, key=lambda h: h.get("height") or 0, default=None)
+        if leader is not None:
+            try:
+                counts = get(f"{base}/api/nodes/{leader['node']}/loop-closures")["counts"]
+            except (OSError, ValueError, KeyError, TypeError):
+                pass
+            else:
+                line += (
+                    f"  loop closures {counts['validated']} validated"
+                    f" {counts['pending']} pending {counts['refused']} refused"
+                )
     try:
         reputation = get(f"{base}/api/reputation")
     except (OSError, ValueError):

@@ -4,11 +4,13 @@
 # is enough). Skipped when the wheels already match pyproject.toml's dependencies.
 #
 #   deploy/wheels.sh [PYTHON]     # a Python 3.11 with pip; default .venv/bin/python
+#
+# BFTSLAM_WHEELS_DIR: the folder (default deploy/wheels; inside the build context).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 python=${1:-.venv/bin/python}
-out=deploy/wheels
+out=${BFTSLAM_WHEELS_DIR:-deploy/wheels}
 "$python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' \
     || { echo "wheels: error: $python is not Python 3.11 (the image's Python)" >&2; exit 2; }
 
