@@ -40,7 +40,13 @@ if docker image inspect python:3.11-slim >/dev/null 2>&1; then had_slim=1; fi
 
 cleanup() {
     local code=$?
-    "${compose[@]}" down -v --remove-orphans >/dev/null 2>&1 || true
+    # Any base name interpolates the file for `down`; then whatever a failed `down` left.
+    BFTSLAM_BASE_IMAGE=${BFTSLAM_BASE_IMAGE:-$BFTSLAM_BASE_TAG} \
+        "${compose[@]}" down -v --remove-orphans >/dev/null 2>&1 || true
+    local project=label=com.docker.compose.project=$id
+    docker ps -aq --filter "$project" | xargs -r docker rm -f >/dev/null 2>&1 || true
+    docker volume ls -q --filter "$project" | xargs -r docker volume rm >/dev/null 2>&1 || true
+    docker network ls -q --filter "$project" | xargs -r docker network rm >/dev/null 2>&1 || true
     docker image rm "$BFTSLAM_IMAGE" >/dev/null 2>&1 || true
     # The build stages are dangling images with this run's label (their parents go with them).
     local stages
@@ -53,9 +59,15 @@ cleanup() {
     if ((!had_slim)); then docker image rm python:3.11-slim >/dev/null 2>&1 || true; fi
     rm -rf "$BFTSLAM_WHEELS_DIR"
     local left
-    left=$(docker images -aq --filter "label=org.bftslam.build=$id"; docker images -q "$BFTSLAM_IMAGE"; docker images -q "$BFTSLAM_BASE_TAG")
+    left=$(
+        docker images -aq --filter "label=org.bftslam.build=$id"
+        docker images -q "$BFTSLAM_IMAGE"
+        docker images -q "$BFTSLAM_BASE_TAG"
+        docker ps -aq --filter "$project"
+        docker volume ls -q --filter "$project"
+    )
     if [[ -n "$left" ]]; then
-        say "error: images of this run are left: $(echo $left)"
+        say "error: images, containers or volumes of this run are left: $(echo $left)"
         code=1
     else
         say "removed every image, container, volume, network and wheel this run created"

@@ -200,6 +200,9 @@ def step_up(swarm: Swarm) -> int:
             log(f"{time.monotonic() - t0:4.0f} s  {text.rstrip()}")
         if UP_STARTS in text and up_at is None:
             up_at = time.monotonic()
+        if match := re.match(r"compose-up: base image (\S+)$", text.strip()):
+            # the base compose-up chose: every later compose command interpolates it
+            swarm.env["BFTSLAM_BASE_IMAGE"] = match.group(1)
     if proc.wait() != 0 or up_at is None:
         raise CheckFailed("deploy/compose-up.sh failed: " + " | ".join(tail[-5:]))
     log(
@@ -213,6 +216,8 @@ def step_up(swarm: Swarm) -> int:
         f"first validated loop closure on the dashboard {took:.0f} s after up "
         f"({verdict} the documented {FIRST_VALIDATED_S:.0f} s): {detail}"
     )
+    for text in swarm.run("logs", "--no-color", "--tail", "3", "swarm").splitlines():
+        log(f"what the user sees: {text}")
     detail = wait_for("8 agreeing nodes", lambda: agreement(swarm), 240)
     first = min(h["height"] for h in swarm.heads().values())
     detail = wait_for("the chain to grow", converged_above(swarm, first + 5), 120)
