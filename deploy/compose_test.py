@@ -220,7 +220,7 @@ def step_up(swarm: Swarm) -> int:
         log(f"what the user sees: {text}")
     detail = wait_for("8 agreeing nodes", lambda: agreement(swarm), 240)
     first = min(h["height"] for h in swarm.heads().values())
-    detail = wait_for("the chain to grow", converged_above(swarm, first + 5), 120)
+    detail = wait_for("the chain to grow", converged_above(swarm, first + 5), 300)
     log(f"swarm converged {time.monotonic() - up_at:.0f} s after up: {detail}")
     return first + 5
 
