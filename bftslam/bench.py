@@ -242,7 +242,7 @@ def measure_inprocess_scaling(opts: BenchOptions) -> Measured:
         [
             Line(
                 f"in process, CPU per robot-second at 64 robots / at 8 ({duration:.0f} s)",
-                f"{ratio:.2f} ({large['cpu_s']:.0f} s vs {small['cpu_s']:.0f} s of CPU)",
+                f"{ratio:.2f} ({large['cpu_s']:.1f} s vs {small['cpu_s']:.1f} s of CPU)",
                 "<= 1.5",
                 ratio <= 1.5,
             ),
