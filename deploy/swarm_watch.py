@@ -2,7 +2,7 @@
 
 ``docker compose up swarm`` starts every service this one depends on and shows its output:
 where to open the dashboard, then simulated time, chain heights, head agreement, the loop
-closures of the node with the highest chain (validated / pending / refused) and reputations
+closures (validated / pending / refused) in the freshest full status of any node, and reputations
 from the dashboard's REST API. Standard library only; stops on SIGTERM or SIGINT.
 
     python3 swarm_watch.py [--url http://dashboard:8000] [--every 10] [--public URL]
@@ -34,18 +34,12 @@ def progress(base: str) -> str:
     if consensus["nodes"]:
         agree = "agree" if consensus["heads_agree"] else "differ"
         line += f"  heights {consensus['min_height']}-{consensus['max_height']}  heads {agree}"
-        heads = consensus.get("heads") or []
-        leader = max(heads, key=lambda h: h.get("height") or 0, default=None)
-        if leader is not None:
-            try:
-                counts = get(f"{base}/api/nodes/{leader['node']}/loop-closures")["counts"]
-            except (OSError, ValueError, KeyError, TypeError):
-                pass
-            else:
-                line += (
-                    f"  loop closures {counts['validated']} validated"
-                    f" {counts['pending']} pending {counts['refused']} refused"
-                )
+        counts = freshest_loop_closures(base, consensus.get("heads") or [])
+        if counts is not None:
+            line += (
+                f"  loop closures {counts['validated']} validated"
+                f" {counts['pending']} pending {counts['refused']} refused"
+            )
     try:
         reputation = get(f"{base}/api/reputation")
     except (OSError, ValueError):
@@ -56,6 +50,21 @@ def progress(base: str) -> str:
             f"{e['robot']}{'*' if e.get('byzantine') else ''}:{e['reputation']}" for e in entries
         )
     return line
+
+
+def freshest_loop_closures(base: str, heads: list[dict[str, Any]]) -> dict[str, int] | None:
+    """The loop-closure counts of the node whose full status is the most recent (the counts
+    come with a node's full status, which is published less often than its head)."""
+    best: tuple[float, dict[str, int]] | None = None
+    for head in heads:
+        try:
+            doc = get(f"{base}/api/nodes/{head['node']}/loop-closures")
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        t = doc.get("t")
+        if isinstance(t, int | float) and (best is None or t > best[0]):
+            best = (float(t), doc["counts"])
+    return None if best is None else best[1]
 
 
 def main(argv: list[str] | None = None) -> int:
