@@ -12,6 +12,7 @@ from bftslam.errors import CliError, RunFailure, SwarmError, SwarmOptionsError
 from bftslam.swarm import SwarmOptions, run_swarm
 from node.attacks import ATTACK_KINDS
 from node.runtime import MODES
+from simulator.tiling import LAYOUTS
 
 
 def register(subparsers: Any) -> None:
@@ -27,7 +28,18 @@ def register(subparsers: Any) -> None:
         "node<i>/, logs/ and evaluation/.",
     )
     p.add_argument(
-        "--robots", type=int, default=d.robots, help="how many robots (default %(default)s)"
+        "--robots",
+        type=int,
+        default=d.robots,
+        help="3..64; the scenario's arena is tiled to hold them (default %(default)s)",
+    )
+    p.add_argument(
+        "--layout",
+        choices=LAYOUTS,
+        default=d.layout,
+        help="tiled: the scenario's starting poses, tiled as the scale suite does (the first "
+        "N of the smallest tiling that holds N); random: seeded random placement in that "
+        "arena (default %(default)s)",
     )
     p.add_argument(
         "--byzantine",
@@ -69,7 +81,13 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default runs/<date-time>)"
     )
-    p.add_argument("--scenario", default=d.scenario, help="scenario file or shipped name")
+    p.add_argument(
+        "--scenario",
+        default=d.scenario,
+        help="scenario file or shipped name: demo (default: the thesis scenario with every "
+        "robot starting in a row at one scene, validated loop closures within a simulated "
+        "minute), thesis (the thesis's starting poses), ...",
+    )
     p.add_argument(
         "--faults",
         default=None,
@@ -114,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         out=out,
         scenario=args.scenario,
+        layout=args.layout,
         signer_limit=args.signer_limit,
         pgo_interval=args.pgo_interval,
         no_proximity_filter=args.no_proximity_filter,
