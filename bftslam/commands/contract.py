@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from bftslam.commands.replay_io import read_proposals, write_outcome
 from bftslam.errors import CliError
-from bftslam.replay_io import read_proposals, write_outcome
 from contracts import (
     ContractError,
     ContractParams,

@@ -1,4 +1,4 @@
-"""``bftslam.replay_io``: the fast reader means what the line-by-line reader means, and the
+"""``bftslam.commands.replay_io``: the fast reader means what the line-by-line reader means, and the
 streamed output is ``json.dumps``'s bytes."""
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bftslam import replay_io
+from bftslam.commands import replay_io
 from bftslam.commands.contract import replay
+from bftslam.commands.replay_io import _decode_exact, _decode_fast, read_proposals, write_outcome
 from bftslam.errors import CliError
-from bftslam.replay_io import _decode_exact, _decode_fast, read_proposals, write_outcome
 from bftslam.workloads import random_meetings
 from contracts import ContractParams, LoopClosureProposal
 
