@@ -17,16 +17,14 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import gtsam
 import numpy as np
 
 from contracts.se2 import IDENTITY, Matrix3, Pose2, se2_compose, se2_inverse
+from node.mapping.estimate import MapEstimate, RobustMode
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph, is_covariance
-
-RobustMode = Literal["none", "gnc"]
 
 DEFAULT_LOOP_CLOSURE_SIGMAS: tuple[float, float, float] = (0.05, 0.05, 0.01)
 """Loop-closure standard deviations (m, m, rad) when a loop closure carries no covariance."""
@@ -51,39 +49,6 @@ def vertex_key(robot: int, keyframe: int) -> int:
 def key_vertex(key: int) -> tuple[int, int]:
     """Inverse of ``vertex_key``."""
     return (key >> _KEY_SHIFT, key & _KEYFRAME_MASK)
-
-
-@dataclass(frozen=True, slots=True)
-class MapEstimate:
-    """Result of an optimisation.
-
-    ``poses[robot][keyframe]`` is ``(x, y, theta)`` in the anchor frame (keyframe 0 of the anchor
-    robot is the origin), or in the world frame of ``initial_poses`` when those were given.
-    ``used_loop_closures`` and ``skipped_loop_closures`` are indices into the ``loop_closures``
-    argument (skipped: an endpoint outside the graph's contiguous prefixes or outside the
-    component). ``inlier_weights[i]`` is GNC's final weight (0 outlier .. 1 inlier) of loop
-    closure ``i``; empty unless ``robust == "gnc"``. ``iterations`` is the LM iteration count
-    (``None`` for GNC, whose GTSAM wrapper does not expose it). ``initial_error`` and
-    ``final_error`` are the factor-graph errors ``0.5 * sum ||r||^2_Sigma`` before and after;
-    with GNC, ``final_error`` weights each loop-closure term by its inlier weight.
-    """
-
-    poses: dict[int, dict[int, Pose2]]
-    included_robots: tuple[int, ...]
-    excluded_robots: tuple[int, ...]
-    anchor_robot: int | None
-    robust: RobustMode
-    used_loop_closures: tuple[int, ...]
-    skipped_loop_closures: tuple[int, ...]
-    inlier_weights: dict[int, float] = field(default_factory=dict)
-    iterations: int | None = None
-    initial_error: float = 0.0
-    final_error: float = 0.0
-    wall_time_s: float = 0.0
-
-    def outliers(self, threshold: float = 0.5) -> tuple[int, ...]:
-        """Indices of loop closures whose GNC weight is below ``threshold``."""
-        return tuple(i for i, w in sorted(self.inlier_weights.items()) if w < threshold)
 
 
 class NoiseModels:
