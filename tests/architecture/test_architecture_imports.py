@@ -17,9 +17,10 @@ PURE = [
         ROOT / "node" / f"{name}.py"
         for name in (
             "attacks", "block", "codec", "consensus", "crypto", "genesis", "ingress", "keys",
-            "ledger", "messages", "runtime", "state", "transaction", "wire",
+            "ledger", "messages", "state", "transaction", "wire",
         )
     ),
+    *sorted((ROOT / "node" / "runtime").glob("*.py")),
 ]  # fmt: skip
 IMPURE_MODULES = {
     "asyncio", "datetime", "http", "multiprocessing", "os", "random", "selectors", "shutil",

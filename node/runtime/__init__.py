@@ -1,0 +1,27 @@
+"""The node runtime: one robot's whole service as a single-threaded, sans-I/O state machine.
+
+``NodeRuntime`` (``node.runtime.router``) routes each input to the component that owns it and
+schedules the periodic work. The public names are re-exported here.
+"""
+
+from node.runtime.router import (
+    MODES,
+    Action,
+    Mode,
+    NodeConfig,
+    NodeRuntime,
+    Publish,
+    Request,
+    decode_broadcast,
+)
+
+__all__ = [
+    "MODES",
+    "Action",
+    "Mode",
+    "NodeConfig",
+    "NodeRuntime",
+    "Publish",
+    "Request",
+    "decode_broadcast",
+]
