@@ -37,6 +37,7 @@ from node.block import Block
 from node.errors import DecodeError
 from node.genesis import Genesis, make_dev_genesis
 from node.keys import Keys
+from node.mapping.pgo import optimise
 from node.messages import encode_message
 from node.runtime import Action, Mode, NodeConfig, NodeRuntime, Publish, Request
 from node.store import BlockStore
@@ -202,7 +203,9 @@ class _Swarm:
             folder.mkdir(parents=True, exist_ok=True)
             store = self.stores[robot] = BlockStore(folder / "ledger.sqlite", self.genesis)
         config = self.spec.node_config(robot)
-        runtime = NodeRuntime(config, self.genesis, crypto.dev_key(robot), store)
+        runtime = NodeRuntime(
+            config, self.genesis, crypto.dev_key(robot), store, optimiser=optimise
+        )
         endpoint = self.bus.endpoint(robot)
         attach(runtime, endpoint)
         self.nodes[robot], self.endpoints[robot] = runtime, endpoint

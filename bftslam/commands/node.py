@@ -15,6 +15,7 @@ from node.attacks import ATTACK_KINDS, AttackError, Collude, parse_attack
 from node.crypto import load_key_file
 from node.errors import GenesisError, KeyFileError, NodeError, StoreError
 from node.genesis import load_genesis
+from node.mapping.pgo import optimise
 from node.runtime import MODES, NodeConfig, NodeRuntime
 from node.service import NodeService
 from node.store import BlockStore
@@ -97,7 +98,7 @@ def build_runtime(args: argparse.Namespace) -> tuple[NodeRuntime, BlockStore]:
         pgo_interval_s=args.pgo_interval,
     )
     try:
-        runtime = NodeRuntime(config, genesis, key.private_key, store)
+        runtime = NodeRuntime(config, genesis, key.private_key, store, optimiser=optimise)
     except NodeError as exc:
         store.close()
         raise CliError(str(exc)) from exc

@@ -4,16 +4,10 @@
 schedules the periodic work. The public names are re-exported here.
 """
 
-from node.runtime.router import (
-    MODES,
-    Action,
-    Mode,
-    NodeConfig,
-    NodeRuntime,
-    Publish,
-    Request,
-    decode_broadcast,
-)
+from node.runtime.actions import Action, Publish, Request
+from node.runtime.config import MODES, Mode, NodeConfig
+from node.runtime.ports import NodeStore, Optimiser
+from node.runtime.router import NodeRuntime, decode_broadcast
 
 __all__ = [
     "MODES",
@@ -21,6 +15,8 @@ __all__ = [
     "Mode",
     "NodeConfig",
     "NodeRuntime",
+    "NodeStore",
+    "Optimiser",
     "Publish",
     "Request",
     "decode_broadcast",

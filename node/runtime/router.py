@@ -30,23 +30,22 @@ import functools
 import json
 import logging
 from collections import Counter, deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from contracts import LoopClosureProposal, Status
 from contracts.se2 import Pose2, se2_between, se2_compose, se2_exp, se2_inverse, se2_log
 from node import crypto
-from node.attacks import Attack, AttackContext, BlockPlan, Injection
+from node.attacks import AttackContext, BlockPlan, Injection
 from node.block import Block
 from node.errors import DecodeError, NodeError, StoreCorrupted
 from node.genesis import Genesis
 from node.ingress import HeldDeliveries
 from node.keys import Keys
 from node.ledger import INVALID, KNOWN, ORPHAN, Ledger
-from node.mapping.pgo import MapEstimate, optimise
+from node.mapping.estimate import MapEstimate
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
 from node.messages import (
     ClockTick,
@@ -58,7 +57,9 @@ from node.messages import (
     decode_message,
     encode_keyframe_request,
 )
-from node.store import BlockStore
+from node.runtime.actions import Action, Publish, Request
+from node.runtime.config import Mode, NodeConfig
+from node.runtime.ports import NodeStore, Optimiser
 from node.transaction import Transaction, make_proposal_tx
 from node.wire import (
     MAX_CHUNK_KEYFRAMES,
@@ -77,8 +78,6 @@ BACKLOG_VERDICTS = ("nonce_too_far", "mempool_full")
 MAX_BACKLOG = 100_000
 """Own transactions kept waiting at most (a day of a robot's measurements)."""
 
-Mode = Literal["secured", "unsecured", "gnc"]
-MODES: tuple[Mode, ...] = ("secured", "unsecured", "gnc")
 MAX_JSON_BYTES = 1 << 16
 ROUTINE_DROPS = frozenset({"out_of_range", "tx:replay"})
 """Drops that gossip produces all the time (counted, logged only at debug level)."""
@@ -98,53 +97,6 @@ def decode_broadcast(payload: bytes) -> Message:
 @functools.lru_cache(maxsize=16)
 def _decode_broadcast_bytes(payload: bytes) -> Message:
     return decode_message(payload)
-
-
-@dataclass(frozen=True, slots=True)
-class NodeConfig:
-    """Behaviour of one node. Intervals are simulated seconds."""
-
-    robot: int
-    mode: Mode = "secured"
-    attack: Attack | None = None
-    seed: int = 0
-    proximity_filter: bool = True
-    head_interval_s: float = 1.0
-    status_interval_s: float = 5.0
-    full_status_interval_s: float = 60.0
-    pgo_interval_s: float = 60.0
-    pgo_on_finish: bool = True
-    """Optimise once more at ``finish`` (experiments turn it off and optimise per mode)."""
-    prior_loop_closures: tuple[LoopClosureEdge, ...] = ()
-    """Loop closures added to every optimisation whatever the mode (the thesis's artificial
-    initial loop closure between each honest robot and robot 0; none by default)."""
-    posegraph_interval_s: float = 5.0
-    relay_cooldown_s: float = 10.0
-    max_mempool_push: int = 256
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise NodeError(f"unknown mode {self.mode!r}; known: {', '.join(MODES)}")
-
-
-@dataclass(frozen=True, slots=True)
-class Publish:
-    """Publish ``payload`` on ``key``."""
-
-    key: str
-    payload: bytes
-
-
-@dataclass(frozen=True, slots=True)
-class Request:
-    """Query ``key`` with ``payload``; replies come back through ``handle_reply(tag, ...)``."""
-
-    key: str
-    payload: bytes
-    tag: str
-
-
-Action = Publish | Request
 
 
 @dataclass
@@ -172,8 +124,9 @@ class NodeRuntime:
         config: NodeConfig,
         genesis: Genesis,
         seed: bytes,
-        store: BlockStore | None = None,
-        optimiser: Callable[..., MapEstimate] = optimise,
+        store: NodeStore | None = None,
+        *,
+        optimiser: Optimiser,
     ) -> None:
         if not genesis.is_authority(config.robot):
             raise NodeError(f"robot {config.robot} is not an authority of swarm {genesis.swarm}")
@@ -563,7 +516,7 @@ class NodeRuntime:
             self.counters["odometry_keyframes_bridged"] += missing
             log.info("robot %d: bridged keyframes %d..%d (no sensor log)", robot, last + 1, k - 1)
 
-    def _restore_own_odometry(self, store: BlockStore) -> None:
+    def _restore_own_odometry(self, store: NodeStore) -> None:
         """Reload our own signed chunks and keyframes after a restart.
 
         Other robots' chunks are not stored: neighbours relay them again when our head

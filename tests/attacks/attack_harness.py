@@ -23,6 +23,7 @@ from node import crypto
 from node.attacks import parse_attack
 from node.genesis import Genesis, make_dev_genesis
 from node.keys import Keys
+from node.mapping.pgo import optimise
 from node.messages import ClockTick, LoopClosureMeasurement, ProximityGraph, encode_message
 from node.runtime import NodeConfig, NodeRuntime
 from node.transport.memory import MemoryBus
@@ -99,7 +100,7 @@ class Swarm:
                 full_status_interval_s=1e9,
                 posegraph_interval_s=1e9,
             )
-            node = NodeRuntime(config, self.genesis, crypto.dev_key(robot))
+            node = NodeRuntime(config, self.genesis, crypto.dev_key(robot), optimiser=optimise)
             attach(node, self.bus.endpoint())
             self.nodes[robot] = node
         self.publisher = self.bus.endpoint()

@@ -5,6 +5,7 @@ from node import crypto
 from node.genesis import make_dev_genesis
 from node.ingress import MAX_HELD, HeldDeliveries
 from node.keys import Keys
+from node.mapping.pgo import optimise
 from node.messages import ClockTick, ProximityGraph, encode_message
 from node.runtime import NodeConfig, NodeRuntime, Publish
 from simulator.faults import FaultEvent, FaultSchedule
@@ -18,7 +19,7 @@ KEYS = Keys("t")
 
 def node(robot):
     config = NodeConfig(robot=robot, pgo_interval_s=1e9)
-    return NodeRuntime(config, GENESIS, crypto.dev_key(robot))
+    return NodeRuntime(config, GENESIS, crypto.dev_key(robot), optimiser=optimise)
 
 
 def clock(runtime, t):

@@ -6,6 +6,7 @@ from contracts import RefusalReason, Status
 from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
+from node.mapping.pgo import optimise
 from node.messages import ClockTick, LoopClosureMeasurement, ProximityGraph, encode_message
 from node.runtime import NodeConfig, NodeRuntime
 from node.store import BlockStore
@@ -16,7 +17,7 @@ COVARIANCE = (0.0025, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 1e-4)
 
 def node(genesis, store=None):
     config = NodeConfig(robot=0, pgo_interval_s=1e9, pgo_on_finish=False)
-    runtime = NodeRuntime(config, genesis, crypto.dev_key(0), store=store)
+    runtime = NodeRuntime(config, genesis, crypto.dev_key(0), store, optimiser=optimise)
     graph = ProximityGraph(0.0, ())
     runtime.handle(KEYS.swarm_topic("proximity"), encode_message(graph))
     return runtime

@@ -4,6 +4,7 @@ validated loop closure, see every head change to another branch."""
 from node import consensus, crypto
 from node.keys import Keys
 from node.ledger import Ledger
+from node.mapping.pgo import optimise
 from node.runtime import NodeConfig, NodeRuntime
 from tests.node.node_scenarios import genesis4, produce
 
@@ -22,6 +23,7 @@ def test_a_reorg_through_connected_orphans_is_counted():
         NodeConfig(robot=other, pgo_interval_s=1e9, proximity_filter=False),
         g,
         crypto.dev_key(other),
+        optimiser=optimise,
     )
     receiver.now = 1e6  # every block is in the past
     keys = Keys(g.swarm)

@@ -14,6 +14,7 @@ from node import crypto
 from node.errors import DecodeError
 from node.genesis import make_dev_genesis
 from node.keys import Keys
+from node.mapping.pgo import optimise
 from node.messages import (
     KeyframeMsg,
     decode_keyframe_request,
@@ -62,6 +63,12 @@ def test_the_restarted_node_fetches_the_keyframes_it_missed_from_its_sensor_log(
     assert worst < 1e-9  # the node's chain is its odometer's, keyframe for keyframe
 
 
+def node_runtime(genesis, store=None):
+    """Robot 0's runtime, with periodic optimisation out of the way."""
+    config = NodeConfig(robot=0, pgo_interval_s=1e9)
+    return NodeRuntime(config, genesis, crypto.dev_key(0), store, optimiser=optimise)
+
+
 def keyframe(robot, k, pose, odometry):
     cov = (1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-5)
     return KeyframeMsg(robot, k, float(k), pose, odometry, cov)
@@ -70,7 +77,7 @@ def keyframe(robot, k, pose, odometry):
 def test_without_a_sensor_log_the_gap_is_bridged_from_the_dead_reckoning():
     genesis = make_dev_genesis(2, swarm="g")
     keys = Keys("g")
-    node = NodeRuntime(NodeConfig(robot=0, pgo_interval_s=1e9), genesis, crypto.dev_key(0))
+    node = node_runtime(genesis)
     step = (0.5, 0.0, 0.1)
     poses = [(0.0, 0.0, 0.0)]
     for _ in range(30):
@@ -92,7 +99,7 @@ def test_without_a_sensor_log_the_gap_is_bridged_from_the_dead_reckoning():
 def test_a_capped_log_reply_is_followed_by_a_request_for_the_rest():
     genesis = make_dev_genesis(2, swarm="g")
     keys = Keys("g")
-    node = NodeRuntime(NodeConfig(robot=0, pgo_interval_s=1e9), genesis, crypto.dev_key(0))
+    node = node_runtime(genesis)
     step = (0.5, 0.0, 0.0)
     pose = lambda k: (0.5 * k, 0.0, 0.0)  # noqa: E731
     node.handle(keys.robot(0, "sensor"), encode_message(keyframe(0, 1, pose(1), step)))
@@ -146,7 +153,7 @@ def test_a_restarted_nodes_first_status_carries_its_heads_time_not_zero(tmp_path
             store.put_block(block)
         head_t = ledger.head.timestamp_ms / 1000.0
     with BlockStore(tmp_path / "ledger.sqlite", g) as store:
-        node = NodeRuntime(NodeConfig(robot=0, pgo_interval_s=1e9), g, crypto.dev_key(0), store)
+        node = node_runtime(g, store)
         node.announce()
         (status,) = [
             json.loads(a.payload)

@@ -42,6 +42,7 @@ from node.codec import encode_proposal
 from node.errors import DecodeError
 from node.keys import Keys
 from node.ledger import INVALID, ORPHAN, Ledger
+from node.mapping.pgo import optimise
 from node.messages import decode_message
 from node.runtime import NodeConfig, NodeRuntime
 from node.transaction import Transaction, TxKind
@@ -54,7 +55,7 @@ NOW_MS = 10_000
 
 def fresh_node() -> NodeRuntime:
     config = NodeConfig(robot=ME, proximity_filter=False, pgo_interval_s=1e9)
-    return NodeRuntime(config, GENESIS, crypto.dev_key(ME))
+    return NodeRuntime(config, GENESIS, crypto.dev_key(ME), optimiser=optimise)
 
 
 def snapshot(node: NodeRuntime) -> tuple[Any, ...]:

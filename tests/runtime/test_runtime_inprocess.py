@@ -9,6 +9,7 @@ from contracts import Status
 from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
+from node.mapping.pgo import optimise
 from node.messages import ClockTick, ProximityGraph, encode_message
 from node.runtime import NodeConfig, NodeRuntime, Publish
 from simulator.scenario import default_scenario
@@ -55,7 +56,9 @@ def test_a_different_seed_gives_a_different_run(attacked_run):
 
 def make_node(robot=1, **config):
     genesis = make_dev_genesis(4, swarm="t")
-    return NodeRuntime(NodeConfig(robot=robot, **config), genesis, crypto.dev_key(robot))
+    return NodeRuntime(
+        NodeConfig(robot=robot, **config), genesis, crypto.dev_key(robot), optimiser=optimise
+    )
 
 
 def test_proximity_filter_drops_peers_out_of_range():

@@ -1,0 +1,45 @@
+"""What a node is asked to be: its mapping mode and the intervals of its periodic work.
+
+``NodeConfig`` is frozen; the drivers build it from flags (``bftslam.commands.node``) or from a
+swarm spec (``bftslam.inprocess``). Intervals are simulated seconds (``ClockTick.t``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from node.attacks import Attack
+from node.errors import NodeError
+from node.mapping.pose_graph import LoopClosureEdge
+
+Mode = Literal["secured", "unsecured", "gnc"]
+"""Which loop closures enter the node's map (``LocalMap.usable_loop_closures``) and how."""
+MODES: tuple[Mode, ...] = ("secured", "unsecured", "gnc")
+
+
+@dataclass(frozen=True, slots=True)
+class NodeConfig:
+    """Behaviour of one node. Intervals are simulated seconds."""
+
+    robot: int
+    mode: Mode = "secured"
+    attack: Attack | None = None
+    seed: int = 0
+    proximity_filter: bool = True
+    head_interval_s: float = 1.0
+    status_interval_s: float = 5.0
+    full_status_interval_s: float = 60.0
+    pgo_interval_s: float = 60.0
+    pgo_on_finish: bool = True
+    """Optimise once more at ``finish`` (experiments turn it off and optimise per mode)."""
+    prior_loop_closures: tuple[LoopClosureEdge, ...] = ()
+    """Loop closures added to every optimisation whatever the mode (the thesis's artificial
+    initial loop closure between each honest robot and robot 0; none by default)."""
+    posegraph_interval_s: float = 5.0
+    relay_cooldown_s: float = 10.0
+    max_mempool_push: int = 256
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise NodeError(f"unknown mode {self.mode!r}; known: {', '.join(MODES)}")
