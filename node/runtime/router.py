@@ -35,14 +35,13 @@ from typing import Any
 
 import numpy as np
 
-from contracts import LoopClosureProposal, Status
+from contracts import LoopClosureProposal
 from contracts.se2 import Pose2, se2_between, se2_compose, se2_exp, se2_inverse, se2_log
 from node import crypto
 from node.attacks import AttackContext, BlockPlan, Injection
 from node.block import Block
 from node.errors import DecodeError, NodeError, StoreCorrupted
 from node.genesis import Genesis
-from node.ingress import HeldDeliveries
 from node.keys import Keys
 from node.ledger import INVALID, KNOWN, ORPHAN, Ledger
 from node.mapping.estimate import MapEstimate
@@ -57,9 +56,14 @@ from node.messages import (
     decode_message,
     encode_keyframe_request,
 )
-from node.runtime.actions import Action, Publish, Request
+from node.runtime.actions import Action, Request
 from node.runtime.config import Mode, NodeConfig
+from node.runtime.context import NodeContext
+from node.runtime.documents import Documents
+from node.runtime.local_map import LocalMap
 from node.runtime.ports import NodeStore, Optimiser
+from node.runtime.pose_graph_relay import pose_graph_summary
+from node.runtime.proximity import Proximity
 from node.transaction import Transaction, make_proposal_tx
 from node.wire import (
     MAX_CHUNK_KEYFRAMES,
@@ -79,8 +83,6 @@ MAX_BACKLOG = 100_000
 """Own transactions kept waiting at most (a day of a robot's measurements)."""
 
 MAX_JSON_BYTES = 1 << 16
-ROUTINE_DROPS = frozenset({"out_of_range", "tx:replay"})
-"""Drops that gossip produces all the time (counted, logged only at debug level)."""
 
 
 def decode_broadcast(payload: bytes) -> Message:
@@ -132,26 +134,11 @@ class NodeRuntime:
             raise NodeError(f"robot {config.robot} is not an authority of swarm {genesis.swarm}")
         if crypto.public_key(seed) != genesis.public_key(config.robot):
             raise NodeError(f"the key does not match robot {config.robot}'s key in the genesis")
-        self.config = config
-        self.robot = config.robot
-        self.genesis = genesis
-        self.keys = Keys(genesis.swarm)
-        self._seed = seed
-        self._store = store
-        self._optimise = optimiser
-        self.ledger = store.load_ledger(mempool=False) if store is not None else Ledger(genesis)
+        ledger = store.load_ledger(mempool=False) if store is not None else Ledger(genesis)
+        self.ctx = ctx = NodeContext(config, genesis, seed, store, ledger)
+        self.proximity = Proximity(ctx)
         self.rng = np.random.default_rng([config.seed, config.robot])
-        # Until the first clock tick, the newest time we know of: our head's (after a restart,
-        # statuses must not claim t = 0 and blocks up to our head's time are not from the future).
-        head = self.ledger.head
-        self.now = head.timestamp_ms / 1000.0 if head.height > 0 else 0.0
         self.clock_seen = False
-        self.finished = False
-        self.neighbours: frozenset[int] = frozenset()
-        self.ingress_delay_s = 0.0  # the delay fault in force (ProximityGraph.delay_s)
-        self._held = HeldDeliveries()
-        self.counters: Counter[str] = Counter()
-        self.outbox: list[Action] = []
         self.pose_graph = PoseGraph()
         self.pose_graph.add_robot(self.robot)
         self._own = _OwnOdometry()
@@ -162,8 +149,8 @@ class NodeRuntime:
         self._keyframes_got = 0
         self._sync_pending: set[int] = set()
         self._schedule = _Schedule()
-        self._estimate: MapEstimate | None = None
-        self.latest_estimate_json: dict[str, Any] | None = None
+        self.documents = Documents(ctx, self.proximity, self.pose_graph)
+        self.local_map = LocalMap(ctx, self.pose_graph, optimiser, self.documents)
         self._attack_memory: dict[str, Any] = {}  # the attack's scratch state (node.attacks)
         self._nonce = self.ledger.state.next_nonce(self.robot)
         self._backlog: deque[Transaction] = deque()  # own txs the mempool cannot take yet
@@ -181,11 +168,71 @@ class NodeRuntime:
             if tx.sender == self.robot:
                 self._nonce = max(self._nonce, tx.nonce + 1)
 
+    # -- the shared context, as the runtime's own attributes -----------------------------------
+
+    @property
+    def config(self) -> NodeConfig:
+        return self.ctx.config
+
+    @property
+    def robot(self) -> int:
+        return self.ctx.robot
+
+    @property
+    def genesis(self) -> Genesis:
+        return self.ctx.genesis
+
+    @property
+    def keys(self) -> Keys:
+        return self.ctx.keys
+
+    @property
+    def ledger(self) -> Ledger:
+        return self.ctx.ledger
+
+    @property
+    def counters(self) -> Counter[str]:
+        return self.ctx.counters
+
+    @property
+    def outbox(self) -> list[Action]:
+        return self.ctx.outbox
+
+    @property
+    def now(self) -> float:
+        """The simulated time of the latest clock tick (seconds)."""
+        return self.ctx.now
+
+    @now.setter
+    def now(self, t: float) -> None:
+        self.ctx.now = t
+
+    @property
+    def finished(self) -> bool:
+        return self.ctx.finished
+
+    @property
+    def neighbours(self) -> frozenset[int]:
+        return self.proximity.neighbours
+
+    @property
+    def ingress_delay_s(self) -> float:
+        return self.proximity.delay_s
+
+    @property
+    def _seed(self) -> bytes:
+        return self.ctx.seed
+
+    @property
+    def _store(self) -> NodeStore | None:
+        return self.ctx.store
+
     # -- driver interface ------------------------------------------------------------------------
 
     def drain(self) -> list[Action]:
         """Return and clear the queued actions."""
-        actions, self.outbox = self.outbox, []
+        ctx = self.ctx
+        actions, ctx.outbox = ctx.outbox, []
         return actions
 
     def subscriptions(self) -> list[str]:
@@ -209,7 +256,7 @@ class NodeRuntime:
     def announce(self) -> None:
         """Publish our head and a full status now (at start-up: tells the swarm we are up)."""
         self._announce_head()
-        self._publish_status(full=True)
+        self.documents.publish_status(full=True)
 
     def handle(self, key: str, payload: bytes) -> None:
         """Process one publication; never raises on bad input (it is counted and dropped)."""
@@ -225,9 +272,9 @@ class NodeRuntime:
                 if topic == "sensor":
                     self._handle_sensor(payload)
                 # our own gossip echoed back: nothing to do
-            elif not self._in_range(source):
+            elif not self.proximity.in_range(source):
                 self._drop("out_of_range")
-            elif not self._held_back(("sample", source, topic, payload)):
+            elif not self.proximity.held_back(("sample", source, topic, payload)):
                 self._handle_peer(source, topic, payload)
         except DecodeError as exc:
             self._drop(f"decode:{topic}", str(exc))
@@ -245,20 +292,9 @@ class NodeRuntime:
         else:
             self._drop(f"unexpected_topic:{topic}")
 
-    def _held_back(self, delivery: tuple[Any, ...]) -> bool:
-        """Hold ``delivery`` while a ``delay`` fault is in force or earlier deliveries wait
-        (``node.ingress``); ``True`` when it was taken (held, or dropped as overflow)."""
-        if not (self.ingress_delay_s > 0 or self._held):
-            return False
-        if self._held.hold(self.now, self.ingress_delay_s, delivery):
-            self.counters["ingress_delayed"] += 1
-        else:
-            self._drop("ingress_delay_overflow")
-        return True
-
     def _release_held(self) -> None:
         """Handle the held deliveries that are due, in arrival order."""
-        for delivery in self._held.due(self.now):
+        for delivery in self.proximity.due():
             kind = delivery[0]
             if kind == "sample":
                 _, source, topic, payload = delivery
@@ -279,7 +315,7 @@ class NodeRuntime:
             return []
         topic = parsed[1]
         if topic == "state":
-            return [json.dumps(self.status_json(full=True)).encode()]
+            return [json.dumps(self.documents.status_json(full=True)).encode()]
         if topic != "chain":
             self._drop("query:unexpected_topic")
             return []
@@ -291,7 +327,7 @@ class NodeRuntime:
         if request.chain_id != self.genesis.genesis_hash:
             self._drop("query:wrong_chain")
             return []
-        if request.requester != self.robot and not self._in_range(request.requester):
+        if request.requester != self.robot and not self.proximity.in_range(request.requester):
             self._drop("query:out_of_range")
             return []
         blocks = self.ledger.blocks_after_locator(request.locator, request.limit)
@@ -299,7 +335,7 @@ class NodeRuntime:
 
     def handle_reply(self, tag: str, payload: bytes) -> None:
         """One reply to our request ``tag`` (``sync:<peer>``)."""
-        if not self._held_back(("reply", tag, payload)):
+        if not self.proximity.held_back(("reply", tag, payload)):
             self._handle_reply(tag, payload)
 
     def _handle_reply(self, tag: str, payload: bytes) -> None:
@@ -328,7 +364,7 @@ class NodeRuntime:
 
     def handle_reply_done(self, tag: str) -> None:
         """The reply stream of ``tag`` ended (or timed out)."""
-        if not self._held_back(("done", tag)):
+        if not self.proximity.held_back(("done", tag)):
             self._handle_reply_done(tag)
 
     def _handle_reply_done(self, tag: str) -> None:
@@ -343,10 +379,10 @@ class NodeRuntime:
         """End of run: optimise once more, publish the final estimate and full status."""
         if self.finished:
             return
-        self.finished = True
+        self.ctx.finished = True
         if self.config.pgo_on_finish:
-            self._run_pgo(final=True)
-        self._publish_status(full=True)
+            self.local_map.publish_estimate(final=True)
+        self.documents.publish_status(full=True)
         self._save_mempool()
 
     # -- swarm-wide topics -------------------------------------------------------------------------
@@ -362,7 +398,7 @@ class NodeRuntime:
                 return
             self.now = msg.t
             self.clock_seen = True
-            if self._held:
+            if self.proximity.held:
                 self._release_held()
             self._tick()
         elif topic == "proximity":
@@ -370,7 +406,8 @@ class NodeRuntime:
             if not isinstance(msg, ProximityGraph):
                 self._drop("decode:proximity", "not a proximity graph")
                 return
-            self._set_neighbours(msg)
+            for peer in self.proximity.update(msg):
+                self._on_rendezvous(peer)
         elif topic == "control":
             self._handle_control(payload)
         # run / groundtruth are not for nodes
@@ -388,20 +425,6 @@ class NodeRuntime:
             self.finish()
         else:
             self._drop("decode:control", "unknown command")
-
-    def _set_neighbours(self, graph: ProximityGraph) -> None:
-        self.ingress_delay_s = graph.delay_s
-        me = self.robot
-        neighbours = frozenset(
-            b if a == me else a for a, b in graph.edges if me in (a, b) and a != b
-        )
-        arrived = neighbours - self.neighbours
-        self.neighbours = neighbours
-        for peer in sorted(arrived):
-            self._on_rendezvous(peer)
-
-    def _in_range(self, robot: int) -> bool:
-        return not self.config.proximity_filter or robot in self.neighbours
 
     def _on_rendezvous(self, peer: int) -> None:
         """A robot came into range: share our head and mempool (mempool sync)."""
@@ -681,7 +704,7 @@ class NodeRuntime:
                 self.counters["reorg_depth_max"] = depth
         self.counters["blocks_imported"] += len(accepted)
         if self.finished:
-            self._publish_status(full=True)  # the final status follows late blocks
+            self.documents.publish_status(full=True)  # the final status follows late blocks
         if relay:
             for b in accepted:
                 self._publish("block", b.encode())
@@ -761,12 +784,6 @@ class NodeRuntime:
             start = kf
         own.signed_upto = start
 
-    def _pose_graph_summary(self) -> tuple[tuple[int, int], ...]:
-        return tuple(
-            (robot, self.pose_graph.num_keyframes(robot))
-            for robot in sorted(self.pose_graph.robots())
-        )
-
     def _relay_pose_graphs(self, peer: int, peer_counts: dict[int, int]) -> None:
         """Publish the chunks a neighbour lacks, at most once per owner per cooldown."""
         for owner, chunks in sorted(self._chunks.items()):
@@ -813,17 +830,17 @@ class NodeRuntime:
         if self.now >= s.next_full_status:
             s.next_full_status = self.now + c.full_status_interval_s
             s.next_status = self.now + c.status_interval_s
-            self._publish_status(full=True)
+            self.documents.publish_status(full=True)
         elif self.now >= s.next_status:
             s.next_status = self.now + c.status_interval_s
-            self._publish_status(full=False)
+            self.documents.publish_status(full=False)
         if self.now >= s.next_pgo:
             s.next_pgo = self.now + c.pgo_interval_s
             if self.now > 0:
-                self._run_pgo(final=False)
+                self.local_map.publish_estimate(final=False)
 
     def _now_ms(self) -> int:
-        return round(self.now * 1000.0)
+        return self.ctx.now_ms()
 
     def _maybe_produce_block(self) -> None:
         attack = self.config.attack
@@ -856,55 +873,19 @@ class NodeRuntime:
             head.height,
             head.hash,
             head.total_difficulty,
-            self._pose_graph_summary(),
+            pose_graph_summary(self.pose_graph),
         )
         self._publish("head", announcement.encode())
 
-    # -- mapping -----------------------------------------------------------------------------------
+    # -- maps and documents (``LocalMap``, ``Documents``) -----------------------------------------
 
     def usable_loop_closures(self, mode: Mode | None = None) -> list[LoopClosureProposal]:
-        """The loop closures ``mode`` (default: this node's) lets into its map.
-
-        ``secured``: validated by the contract on the canonical chain. ``unsecured`` and ``gnc``:
-        every proposal the node knows (on chain and not refused, or in the mempool).
-        """
-        contract = self.ledger.state.contract
-        if (mode or self.config.mode) == "secured":
-            return [r.proposal for r in contract.records if r.status is Status.VALIDATED]
-        seen = set()
-        out = []
-        for r in contract.records:
-            if r.status is not Status.REFUSED and r.proposal.edge_key not in seen:
-                seen.add(r.proposal.edge_key)
-                out.append(r.proposal)
-        for tx in self.ledger.mempool_transactions():
-            try:
-                p = tx.proposal()
-            except DecodeError:
-                continue
-            if p.edge_key not in seen:
-                seen.add(p.edge_key)
-                out.append(p)
-        return out
+        """``LocalMap.usable_loop_closures``: the loop closures ``mode`` lets into the map."""
+        return self.local_map.usable_loop_closures(mode)
 
     def optimise_map(self, mode: Mode | None = None) -> tuple[MapEstimate, list[LoopClosureEdge]]:
-        """Optimise this node's pose graph as ``mode`` (default: this node's) would.
-
-        Returns the estimate and the loop-closure edges it was given (``used_loop_closures``
-        index them): the usable proposals, then ``config.prior_loop_closures``. Pure in the
-        node's state, so an experiment may ask for every mode at the end of one run. Raises
-        ``RuntimeError`` / ``ValueError`` from GTSAM.
-        """
-        mode = mode or self.config.mode
-        edges = [LoopClosureEdge.from_proposal(p) for p in self.usable_loop_closures(mode)]
-        edges.extend(self.config.prior_loop_closures)
-        estimate = self._optimise(
-            self.pose_graph,
-            edges,
-            anchor_robot=self.robot,
-            robust="gnc" if mode == "gnc" else "none",
-        )
-        return estimate, edges
+        """``LocalMap.optimise_map``: this node's map as ``mode`` would optimise it."""
+        return self.local_map.optimise_map(mode)
 
     def estimate_json(
         self,
@@ -913,122 +894,22 @@ class NodeRuntime:
         mode: Mode | None = None,
         final: bool = False,
     ) -> dict[str, Any]:
-        """The ``estimate`` document of an ``optimise_map`` result (poses ``[kf, x, y, th]``)."""
-        used = [edges[i] for i in estimate.used_loop_closures]
-        return {
-            "type": "estimate",
-            "v": 1,
-            "robot": self.robot,
-            "t": self.now,
-            "mode": mode or self.config.mode,
-            "anchor": self.robot,
-            "poses": {
-                str(robot): [[kf, *pose] for kf, pose in sorted(poses.items())]
-                for robot, poses in sorted(estimate.poses.items())
-            },
-            "included": list(estimate.included_robots),
-            "excluded": list(estimate.excluded_robots),
-            "loop_closures": [
-                [e.sender, e.sender_keyframe, e.receiver, e.receiver_keyframe, *e.transform]
-                for e in used
-            ],
-            "final": final,
-        }
-
-    def _run_pgo(self, final: bool) -> None:
-        try:
-            estimate, edges = self.optimise_map()
-        except (RuntimeError, ValueError) as exc:  # GTSAM raises RuntimeError subclasses
-            self._drop("pgo:failed", str(exc))
-            return
-        self._estimate = estimate
-        self.counters["pgo_runs"] += 1
-        self.latest_estimate_json = self.estimate_json(estimate, edges, final=final)
-        self._publish("estimate", json.dumps(self.latest_estimate_json).encode())
-
-    # -- status ------------------------------------------------------------------------------------
+        """``Documents.estimate_json``: the ``estimate`` document of an ``optimise_map``."""
+        return self.documents.estimate_json(estimate, edges, mode, final)
 
     def status_json(self, full: bool) -> dict[str, Any]:
-        """The status document published on ``status`` and served on ``state``."""
-        head = self.ledger.head
-        state = self.ledger.state
-        contract = state.contract
-        status: dict[str, Any] = {
-            "type": "status",
-            "v": 1,
-            "robot": self.robot,
-            "t": self.now,
-            "full": full,
-            "final": self.finished,
-            "mode": self.config.mode,
-            "attack": self.config.attack.spec if self.config.attack else None,
-            "head": {
-                "height": head.height,
-                "hash": head.hash.hex(),
-                "total_difficulty": head.total_difficulty,
-            },
-            "state_root": state.state_root().hex(),
-            "balances": {str(k): v for k, v in contract.balances.items()},
-            "reputation": {str(k): v for k, v in contract.reputation.items()},
-            "neighbours": sorted(self.neighbours),
-            "mempool": len(self.ledger.mempool_transactions()),
-            "counters": dict(sorted(self.counters.items())),
-            "pose_graph": {str(r): n for r, n in self._pose_graph_summary()},
-            "equivocations": len(self.ledger.equivocations),
-        }
-        if full:
-            status["loop_closures"] = self._loop_closures_json()
-        return status
+        """``Documents.status_json``: the status published on ``status``, served on ``state``."""
+        return self.documents.status_json(full)
 
-    def _loop_closures_json(self) -> list[dict[str, Any]]:
-        state = self.ledger.state
-        out = []
-        for r in state.contract.records:
-            p = r.proposal
-            tx_id, height = state.proposal_txs[r.index]
-            validated_height = state.validated_at.get(r.index)
-            validated_t = None
-            if validated_height is not None:
-                block = self.ledger.canonical_block(validated_height)
-                if block is not None:
-                    validated_t = block.header.timestamp_ms / 1000.0
-            out.append(
-                {
-                    "index": r.index,
-                    "scene": p.scene,
-                    "sender": p.sender,
-                    "sender_keyframe": p.sender_keyframe,
-                    "receiver": p.receiver,
-                    "receiver_keyframe": p.receiver_keyframe,
-                    "transform": list(p.transform),
-                    "status": r.status.value,
-                    "security_level": r.security_level,
-                    "reason": r.reason.value if r.reason else None,
-                    "robot_sets": sorted(sorted(s) for s in r.robot_sets),
-                    "tx_id": tx_id.hex(),
-                    "block_height": height,
-                    "validated_height": validated_height,
-                    "validated_t": validated_t,
-                }
-            )
-        return out
-
-    def _publish_status(self, full: bool) -> None:
-        self._publish("status", json.dumps(self.status_json(full)).encode())
+    @property
+    def latest_estimate_json(self) -> dict[str, Any] | None:
+        """The estimate document published last (``None`` before the first optimisation)."""
+        return self.local_map.latest_estimate_json
 
     # -- helpers -----------------------------------------------------------------------------------
 
     def _publish(self, topic: str, payload: bytes) -> None:
-        self.outbox.append(Publish(self.keys.robot(self.robot, topic), payload))
+        self.ctx.publish(topic, payload)
 
     def _drop(self, reason: str, detail: str = "") -> None:
-        """Count (and log once per reason) a dropped message; routine drops are only counted
-        (a node sees every robot's gossip and drops what comes from out of range)."""
-        key = f"dropped:{reason}"
-        self.counters[key] += 1
-        if reason in ROUTINE_DROPS:
-            return
-        if self.counters[key] == 1:
-            log.warning("robot %d dropped a message: %s %s", self.robot, reason, detail)
-        else:
-            log.debug("robot %d dropped a message: %s %s", self.robot, reason, detail)
+        self.ctx.drop(reason, detail)

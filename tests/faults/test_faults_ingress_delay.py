@@ -86,7 +86,7 @@ def test_a_full_hold_drops_and_counts():
     assert not held.hold(0.0, 1.0, ("one too many",))
     receiver = node(1)
     proximity(receiver, 0.0, 1.0)
-    receiver._held = held
+    receiver.proximity.held = held
     receiver.handle(KEYS.robot(0, "head"), b"x")
     assert receiver.counters["dropped:ingress_delay_overflow"] == 1
 
