@@ -30,17 +30,16 @@ import functools
 import json
 import logging
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from contracts import LoopClosureProposal
-from contracts.se2 import Pose2, se2_between, se2_compose, se2_exp, se2_inverse, se2_log
 from node import crypto
 from node.attacks import AttackContext, BlockPlan, Injection
 from node.block import Block
-from node.errors import DecodeError, NodeError, StoreCorrupted
+from node.errors import DecodeError, NodeError
 from node.genesis import Genesis
 from node.keys import Keys
 from node.ledger import INVALID, KNOWN, ORPHAN, Ledger
@@ -54,22 +53,19 @@ from node.messages import (
     ProximityGraph,
     SceneObservation,
     decode_message,
-    encode_keyframe_request,
 )
 from node.runtime.actions import Action, Request
 from node.runtime.config import Mode, NodeConfig
 from node.runtime.context import NodeContext
 from node.runtime.documents import Documents
 from node.runtime.local_map import LocalMap
+from node.runtime.own_odometry import OwnOdometry
 from node.runtime.ports import NodeStore, Optimiser
-from node.runtime.pose_graph_relay import pose_graph_summary
+from node.runtime.pose_graph_relay import PoseGraphRelay, pose_graph_summary
 from node.runtime.proximity import Proximity
 from node.transaction import Transaction, make_proposal_tx
 from node.wire import (
-    MAX_CHUNK_KEYFRAMES,
     HeadAnnouncement,
-    OdometryEntry,
-    PoseGraphChunk,
     SyncRequest,
     decode_sync_reply,
     encode_sync_reply,
@@ -110,14 +106,6 @@ class _Schedule:
     next_posegraph: float = 0.0
 
 
-@dataclass
-class _OwnOdometry:
-    """This robot's keyframes as received from its sensor, and what was already signed."""
-
-    entries: dict[int, OdometryEntry] = field(default_factory=dict)
-    signed_upto: int = 1  # keyframe 0 is the origin and never travels
-
-
 class NodeRuntime:
     """The state machine of one robot node (see module docstring)."""
 
@@ -141,12 +129,8 @@ class NodeRuntime:
         self.clock_seen = False
         self.pose_graph = PoseGraph()
         self.pose_graph.add_robot(self.robot)
-        self._own = _OwnOdometry()
-        self._chunks: dict[int, dict[int, PoseGraphChunk]] = {}
-        self._relayed: dict[int, tuple[float, int]] = {}  # owner -> (time, from)
-        self._gap_anchors: dict[int, Pose2] = {}  # own keyframe after a gap -> its pose
-        self._keyframes_asked = False
-        self._keyframes_got = 0
+        self.relay = PoseGraphRelay(ctx, self.pose_graph)
+        self.odometry = OwnOdometry(ctx, self.pose_graph, self.relay)
         self._sync_pending: set[int] = set()
         self._schedule = _Schedule()
         self.documents = Documents(ctx, self.proximity, self.pose_graph)
@@ -161,9 +145,7 @@ class NodeRuntime:
                 if verdict in BACKLOG_VERDICTS and tx.sender == self.robot:
                     backlog.append(tx)
             self._backlog.extend(sorted(backlog, key=lambda tx: tx.nonce))
-            self._restore_own_odometry(store)
-            if self.pose_graph.num_pending(self.robot) > 0:
-                self._request_missed_keyframes()  # a gap left by an earlier crash
+            self.odometry.restore(store)
         for tx in (*self.ledger.mempool_transactions(), *self._backlog):
             if tx.sender == self.robot:
                 self._nonce = max(self._nonce, tx.nonce + 1)
@@ -288,7 +270,7 @@ class NodeRuntime:
         elif topic == "head":
             self._handle_head(source, payload)
         elif topic == "posegraph":
-            self._handle_chunk(payload)
+            self.relay.handle_chunk(payload)
         else:
             self._drop(f"unexpected_topic:{topic}")
 
@@ -341,7 +323,7 @@ class NodeRuntime:
     def _handle_reply(self, tag: str, payload: bytes) -> None:
         kind, _, peer_text = tag.partition(":")
         if kind == "keyframes":
-            self._handle_logged_keyframe(payload)
+            self.odometry.handle_logged_keyframe(payload)
             return
         if kind != "sync" or not peer_text.isdigit():
             self._drop("reply:unknown_tag")
@@ -370,7 +352,7 @@ class NodeRuntime:
     def _handle_reply_done(self, tag: str) -> None:
         kind, _, peer_text = tag.partition(":")
         if kind == "keyframes":
-            self._logged_keyframes_done()
+            self.odometry.logged_keyframes_done()
             return
         if kind == "sync" and peer_text.isdigit():
             self._sync_pending.discard(int(peer_text))
@@ -440,133 +422,13 @@ class NodeRuntime:
     def _handle_sensor(self, payload: bytes) -> None:
         msg = decode_message(payload)
         if isinstance(msg, KeyframeMsg):
-            self._on_keyframe(msg)
+            self.odometry.on_keyframe(msg)
         elif isinstance(msg, LoopClosureMeasurement):
             self._on_measurement(msg)
         elif isinstance(msg, SceneObservation):
             pass  # the contract matches scenes by the measurement's own fields
         else:
             self._drop("sensor:unexpected_type")
-
-    def _on_keyframe(self, msg: KeyframeMsg, from_log: bool = False) -> None:
-        if msg.robot != self.robot:
-            self._drop("sensor:wrong_robot")
-            return
-        if msg.keyframe == 0:
-            return
-        gap = msg.keyframe > 1 and msg.keyframe - 1 not in self._own.entries
-        entry: OdometryEntry = (msg.odometry, msg.covariance)
-        try:
-            self.pose_graph.add_keyframe(self.robot, msg.keyframe, msg.odometry, msg.covariance)
-        except ValueError as exc:
-            self._drop("sensor:bad_keyframe", str(exc))
-            return
-        self._own.entries[msg.keyframe] = entry
-        if self._store is not None:
-            # Our own odometry exists nowhere else: persist it before anything is built on it.
-            self._store.put_odometry(msg.keyframe, msg.odometry, msg.covariance)
-        if gap and not from_log:
-            # Keyframes published while we were down: ask our sensor's log for them.
-            self._gap_anchors[msg.keyframe] = msg.pose
-            self._request_missed_keyframes()
-
-    # -- own keyframes missed while down (simulator.keyframe_log) ----------------------------------
-
-    def _request_missed_keyframes(self) -> None:
-        """Ask ``robot/<us>/keyframes`` for our keyframes from the end of our contiguous chain."""
-        if self._keyframes_asked or self.finished:
-            return
-        self._keyframes_asked, self._keyframes_got = True, 0
-        first = self.pose_graph.num_keyframes(self.robot)
-        key = self.keys.robot(self.robot, "keyframes")
-        self.outbox.append(Request(key, encode_keyframe_request(first), "keyframes:log"))
-        self.counters["keyframe_requests"] += 1
-
-    def _handle_logged_keyframe(self, payload: bytes) -> None:
-        try:
-            msg = decode_message(payload)
-        except DecodeError as exc:
-            self._drop("keyframes:decode", str(exc))
-            return
-        if not isinstance(msg, KeyframeMsg) or msg.robot != self.robot:
-            self._drop("keyframes:unexpected")
-            return
-        if msg.keyframe == 0 or msg.keyframe in self._own.entries:
-            return
-        self._keyframes_got += 1
-        self.counters["keyframes_recovered"] += 1
-        self._on_keyframe(msg, from_log=True)
-
-    def _logged_keyframes_done(self) -> None:
-        """The log's reply ended: ask for more while it gives some, else bridge what is left."""
-        self._keyframes_asked = False
-        if self.pose_graph.num_pending(self.robot) == 0:
-            self._gap_anchors.clear()
-            return
-        if self._keyframes_got > 0:
-            self._request_missed_keyframes()  # a capped reply: the rest follows
-        else:
-            self._bridge_odometry_gaps()
-
-    def _bridge_odometry_gaps(self) -> None:
-        """Fill, with a guess, the keyframes nobody could give us back (no sensor log).
-
-        With our chain contiguous up to keyframe ``j`` and keyframe ``k > j + 1`` received
-        with its dead-reckoned pose ``P_k`` (the odometer's motion is known though its
-        keyframes were not seen), the motion ``B = inv(P_j) * P_k * inv(u_k)`` is split into
-        ``k - 1 - j`` equal steps ``Exp(Log(B) / m)``, each with ``u_k``'s covariance: the map
-        stays one chain instead of stopping at the gap forever.
-        """
-        own, robot, graph = self._own, self.robot, self.pose_graph
-        while graph.num_pending(robot) > 0:
-            last = graph.num_keyframes(robot) - 1
-            anchors = [kf for kf in self._gap_anchors if kf > last + 1]
-            if not anchors:
-                self.counters["odometry_gaps_unbridged"] += 1
-                return
-            k = min(anchors)
-            odometry, covariance = own.entries[k]
-            before_k = se2_compose(self._gap_anchors.pop(k), se2_inverse(odometry))
-            motion = se2_between(graph.dead_reckoning_pose(robot, last), before_k)
-            missing = k - 1 - last
-            vx, vy, w = se2_log(motion)
-            step = se2_exp((vx / missing, vy / missing, w / missing))
-            for keyframe in range(last + 1, k):
-                graph.add_keyframe(robot, keyframe, step, covariance)
-                own.entries[keyframe] = (step, covariance)
-                if self._store is not None:
-                    self._store.put_odometry(keyframe, step, covariance)
-            self.counters["odometry_keyframes_bridged"] += missing
-            log.info("robot %d: bridged keyframes %d..%d (no sensor log)", robot, last + 1, k - 1)
-
-    def _restore_own_odometry(self, store: NodeStore) -> None:
-        """Reload our own signed chunks and keyframes after a restart.
-
-        Other robots' chunks are not stored: neighbours relay them again when our head
-        announcements show we lack them. A stored chunk that fails its signature means the
-        store was tampered with: ``StoreCorrupted``.
-        """
-        own = self._own
-        key = self.genesis.public_key(self.robot)
-        for data in store.load_chunks():
-            try:
-                chunk = PoseGraphChunk.decode(data)
-            except DecodeError as exc:
-                raise StoreCorrupted(f"{store.path}: undecodable pose-graph chunk: {exc}") from exc
-            if chunk.owner != self.robot or key is None or not chunk.verify(key):
-                raise StoreCorrupted(f"{store.path}: pose-graph chunk not signed by this robot")
-            self._chunks.setdefault(self.robot, {})[chunk.first_keyframe] = chunk
-            for offset, entry in enumerate(chunk.entries):
-                own.entries[chunk.first_keyframe + offset] = entry
-            own.signed_upto = max(own.signed_upto, chunk.first_keyframe + len(chunk.entries))
-        for keyframe, entry in store.load_odometry().items():
-            own.entries.setdefault(keyframe, entry)
-        for keyframe in sorted(own.entries):
-            odometry, covariance = own.entries[keyframe]
-            try:
-                self.pose_graph.add_keyframe(self.robot, keyframe, odometry, covariance)
-            except ValueError as exc:
-                raise StoreCorrupted(f"{store.path}: stored keyframe {keyframe}: {exc}") from exc
 
     def _on_measurement(self, msg: LoopClosureMeasurement) -> None:
         if msg.sender != self.robot:
@@ -721,7 +583,7 @@ class NodeRuntime:
             or (head.total_difficulty == ours.total_difficulty and head.head_hash < ours.hash)
         ):
             self._request_sync(source)
-        self._relay_pose_graphs(source, dict(head.pose_graph))
+        self.relay.relay_to(source, dict(head.pose_graph))
 
     def _request_sync(self, peer: int) -> None:
         if peer in self._sync_pending or self.finished:
@@ -732,85 +594,6 @@ class NodeRuntime:
             Request(self.keys.robot(peer, "chain"), request.encode(), f"sync:{peer}")
         )
         self.counters["sync_requests"] += 1
-
-    # -- pose-graph sharing ------------------------------------------------------------------------
-
-    def _handle_chunk(self, payload: bytes) -> None:
-        chunk = PoseGraphChunk.decode(payload)
-        if chunk.chain_id != self.genesis.genesis_hash:
-            self._drop("posegraph:wrong_chain")
-            return
-        if chunk.owner == self.robot:
-            return
-        key = self.genesis.public_key(chunk.owner)
-        if key is None:
-            self._drop("posegraph:unknown_owner")
-            return
-        held = self._chunks.setdefault(chunk.owner, {})
-        if chunk.first_keyframe in held:
-            return
-        if not chunk.verify(key):
-            self._drop("posegraph:bad_signature")
-            return
-        held[chunk.first_keyframe] = chunk
-        self.pose_graph.add_robot(chunk.owner)
-        for offset, (odometry, covariance) in enumerate(chunk.entries):
-            try:
-                self.pose_graph.add_keyframe(
-                    chunk.owner, chunk.first_keyframe + offset, odometry, covariance
-                )
-            except ValueError as exc:
-                self._drop("posegraph:bad_keyframe", str(exc))
-                return
-        self.counters["posegraph_chunks"] += 1
-
-    def _sign_own_chunks(self) -> None:
-        """Sign the new keyframes of our own odometry as chunks and publish them."""
-        own = self._own
-        start = own.signed_upto
-        while start in own.entries:
-            entries: list[OdometryEntry] = []
-            kf = start
-            while kf in own.entries and len(entries) < MAX_CHUNK_KEYFRAMES:
-                entries.append(own.entries[kf])
-                kf += 1
-            chunk = PoseGraphChunk(
-                self.genesis.genesis_hash, self.robot, start, tuple(entries)
-            ).signed(self._seed)
-            self._chunks.setdefault(self.robot, {})[start] = chunk
-            if self._store is not None:
-                self._store.put_chunk(self.robot, start, chunk.encode())
-            self._publish("posegraph", chunk.encode())
-            start = kf
-        own.signed_upto = start
-
-    def _relay_pose_graphs(self, peer: int, peer_counts: dict[int, int]) -> None:
-        """Publish the chunks a neighbour lacks, at most once per owner per cooldown."""
-        for owner, chunks in sorted(self._chunks.items()):
-            if owner == peer:
-                continue
-            have = self.pose_graph.num_keyframes(owner)
-            theirs = peer_counts.get(owner, 1)
-            if theirs >= have:
-                continue
-            # A publication reaches every neighbour at once, so the cooldown is per owner: it
-            # spares what the last relay sent (chunks ending beyond its ``theirs``) but not
-            # older chunks a further-behind neighbour lacks (a restarted node, say).
-            last = self._relayed.get(owner)
-            sent_above: int | None = None
-            if last is not None and self.now - last[0] < self.config.relay_cooldown_s:
-                if theirs >= last[1]:
-                    continue
-                sent_above = last[1]
-                self._relayed[owner] = (last[0], theirs)
-            else:
-                self._relayed[owner] = (self.now, theirs)
-            for first in sorted(chunks):
-                chunk = chunks[first]
-                end = first + len(chunk.entries)
-                if end > theirs and (sent_above is None or end <= sent_above):
-                    self._publish("posegraph", chunk.encode())
-                    self.counters["posegraph_relayed"] += 1
 
     # -- scheduled work ----------------------------------------------------------------------------
 
@@ -823,7 +606,7 @@ class NodeRuntime:
         s, c = self._schedule, self.config
         if self.now >= s.next_posegraph:
             s.next_posegraph = self.now + c.posegraph_interval_s
-            self._sign_own_chunks()
+            self.odometry.sign_chunks()
         if self.now >= s.next_head:
             s.next_head = self.now + c.head_interval_s
             self._announce_head()
