@@ -108,7 +108,7 @@ def test_random_offset_draws_from_the_node_generator() -> None:
 
     node = Swarm(3).nodes[0]
     proposal = LoopClosureProposal("s", 0, 2, 1, 4, (1.0, 0.0, 0.0))
-    ctx = node._attack_context()
+    ctx = node.proposer.attack_context()
     ctx.rng = np.random.default_rng(5)
     a = RandomOffset(9.0).distort(proposal, ctx)
     ctx.rng = np.random.default_rng(5)

@@ -29,7 +29,7 @@ def test_sybil_identities_are_outside_the_genesis_and_distinct() -> None:
     swarm.world.around((0.0, 0.0), range(4), keyframe=10)
     swarm.measure("plaza", (2, 10), (0, 10))
     swarm.measure("plaza", (3, 10), (0, 10))
-    ids = [swarm.nodes[r]._attack_memory["sybil_ids"] for r in (2, 3)]
+    ids = [swarm.nodes[r].proposer.attack_memory["sybil_ids"] for r in (2, 3)]
     assert len(set(ids[0]) | set(ids[1])) == 4
     assert not any(swarm.genesis.is_authority(r) for r in ids[0] + ids[1])
     assert swarm.drops(0, "tx:unknown_sender") == 4

@@ -55,15 +55,15 @@ def test_a_stalled_chain_backlogs_own_proposals_and_a_restart_keeps_them(tmp_pat
         assert own_drops(first) == {}
         assert len(first.ledger.mempool_transactions()) <= window
         assert first.counters["own_tx_backlogged"] >= 150 - window
-        held = len(first.ledger.mempool_transactions()) + len(first._backlog)
+        held = len(first.ledger.mempool_transactions()) + len(first.backlog.pending)
         assert held + first.ledger.state.next_nonce(0) == 150
     # kill -9: no finish(); the new process opens the same store.
     with BlockStore(tmp_path / "ledger.sqlite", genesis) as store:
         second = node(genesis, store)
-        assert len(second.ledger.mempool_transactions()) + len(second._backlog) == held
+        assert len(second.ledger.mempool_transactions()) + len(second.backlog.pending) == held
         measure(second, 1)
         nonces = sorted(
-            tx.nonce for tx in (*second.ledger.mempool_transactions(), *second._backlog)
+            tx.nonce for tx in (*second.ledger.mempool_transactions(), *second.backlog.pending)
         )
         assert nonces == list(range(150 - held, 151))
 
@@ -77,7 +77,7 @@ def test_the_backlog_drains_into_blocks_as_the_chain_moves(tmp_path):
     clock(runtime, 200.0)
     records = runtime.ledger.state.contract.records
     assert len(records) == 400 and all(r.proposal.sender == 0 for r in records)
-    assert not runtime._backlog and not runtime.ledger.mempool_transactions()
+    assert not runtime.backlog.pending and not runtime.ledger.mempool_transactions()
     assert own_drops(runtime) == {}
     # All recorded by the contract (past the initial balance of 100 stakes, refused as broke).
     assert [r.proposal.scene for r in records] == [f"s{k}" for k in range(400)]

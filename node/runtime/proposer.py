@@ -1,0 +1,196 @@
+"""What this node itself puts on the chain: its loop-closure proposals and its blocks.
+
+Inputs: our ``LoopClosureMeasurement``s (``on_measurement``, from ``robot/<us>/sensor``) and the
+scheduler (``produce_block`` each tick; ``OwnBacklog.retry``). Outputs: signed proposal
+transactions with consecutive nonces, admitted to our mempool and published on
+``robot/<us>/tx``; our PoA blocks when our turn is due, imported and published on
+``robot/<us>/block``; the mempool persisted (``NodeStore.save_mempool``) after every own
+proposal, so nothing we measured is lost across kill -9.
+
+A Byzantine node's attack (``NodeConfig.attack``, ``node.attacks``) runs here, where real
+malicious firmware would: it may distort a proposal, inject proposals or raw payloads after a
+transaction and before each block, and replace or forge the blocks we produce. It sees the
+node through an ``AttackContext`` and never touches runtime state.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from contracts import LoopClosureProposal
+from node.attacks import AttackContext, BlockPlan, Injection
+from node.messages import LoopClosureMeasurement
+from node.runtime.chain import ChainGossip
+from node.runtime.context import NodeContext
+from node.runtime.ports import NodeStore
+from node.transaction import Transaction, make_proposal_tx
+
+BACKLOG_VERDICTS = ("nonce_too_far", "mempool_full")
+"""Mempool verdicts on our own transactions that mean "not yet": they wait in the backlog."""
+MAX_BACKLOG = 100_000
+"""Own transactions kept waiting at most (a day of a robot's measurements)."""
+
+
+class OwnBacklog:
+    """Our own transactions the mempool cannot take yet, and the mempool's persistence.
+
+    When the mempool cannot take an own transaction (a stalled chain keeps our nonces more
+    than the ledger's window ahead, or the mempool is full) it waits here, in nonce order, and
+    goes out as the chain moves on: our own measurements exist nowhere else. The stored
+    mempool is the ledger's mempool plus this backlog.
+    """
+
+    def __init__(self, ctx: NodeContext) -> None:
+        self._ctx = ctx
+        self.pending: deque[Transaction] = deque()
+
+    def load(self, store: NodeStore) -> None:
+        """Admit the stored mempool at start-up; own transactions it cannot take wait here."""
+        ctx = self._ctx
+        backlog = []
+        for tx in store.load_mempool():
+            verdict = ctx.ledger.add_transaction(tx)
+            if verdict in BACKLOG_VERDICTS and tx.sender == ctx.robot:
+                backlog.append(tx)
+        self.pending.extend(sorted(backlog, key=lambda tx: tx.nonce))
+
+    def drain(self) -> bool:
+        """Admit and gossip backlogged own transactions while the ledger takes them."""
+        ctx = self._ctx
+        moved = False
+        backlog = self.pending
+        while backlog:
+            tx = backlog[0]
+            verdict = ctx.ledger.add_transaction(tx)
+            if verdict in BACKLOG_VERDICTS:
+                break
+            backlog.popleft()
+            moved = True
+            if verdict == "accepted":
+                ctx.publish("tx", tx.encode())
+            elif verdict != "duplicate":
+                ctx.drop(f"own_tx:{verdict}")
+        return moved
+
+    def retry(self) -> None:
+        """Drain what the chain now takes (each tick); persist when something moved."""
+        if self.pending and self.drain():
+            self.save_mempool()
+
+    def save_mempool(self) -> None:
+        """Persist the mempool and our backlog (own transactions survive a kill -9)."""
+        ctx = self._ctx
+        if ctx.store is not None:
+            ctx.store.save_mempool([*ctx.ledger.mempool_transactions(), *self.pending])
+
+
+class Proposer:
+    """Signs and sends this node's proposals, produces its blocks, and hosts its attack."""
+
+    def __init__(self, ctx: NodeContext, backlog: OwnBacklog, chain: ChainGossip) -> None:
+        self._ctx = ctx
+        self._backlog = backlog
+        self._chain = chain
+        config = ctx.config
+        self.rng = np.random.default_rng([config.seed, config.robot])
+        self.attack_memory: dict[str, Any] = {}  # the attack's scratch state (node.attacks)
+        self.nonce = ctx.ledger.state.next_nonce(ctx.robot)
+        for tx in (*ctx.ledger.mempool_transactions(), *backlog.pending):
+            if tx.sender == ctx.robot:
+                self.nonce = max(self.nonce, tx.nonce + 1)
+
+    def on_measurement(self, msg: LoopClosureMeasurement) -> None:
+        """Our front end's loop closure: propose it (as the attack, if any, distorts it)."""
+        ctx = self._ctx
+        if msg.sender != ctx.robot:
+            ctx.drop("sensor:not_our_measurement")
+            return
+        proposal = msg.to_proposal()
+        if ctx.config.attack is not None:
+            proposal = ctx.config.attack.distort(proposal, self.attack_context())
+        self.propose(proposal)
+
+    def propose(self, proposal: LoopClosureProposal) -> None:
+        """Submit ``proposal``, persist the mempool, then run the attack's after-hook."""
+        tx = self._submit(proposal)
+        if tx is None:
+            return
+        self._backlog.save_mempool()
+        attack = self._ctx.config.attack
+        if attack is not None:
+            self._inject(attack.after_transaction(tx, self.attack_context()))
+
+    def _submit(self, proposal: LoopClosureProposal) -> Transaction | None:
+        """Sign ``proposal`` with the next nonce, admit it and gossip it (not persisted); it
+        waits in the backlog behind earlier own transactions or while the mempool refuses it
+        as "not yet" (``BACKLOG_VERDICTS``)."""
+        ctx, backlog = self._ctx, self._backlog
+        backlog.drain()
+        tx = make_proposal_tx(ctx.genesis, ctx.seed, ctx.robot, self.nonce, proposal)
+        if backlog.pending or (verdict := ctx.ledger.add_transaction(tx)) in BACKLOG_VERDICTS:
+            if len(backlog.pending) >= MAX_BACKLOG:
+                ctx.drop("own_tx:backlog_full")
+                return None
+            backlog.pending.append(tx)
+            ctx.counters["own_tx_backlogged"] += 1
+        elif verdict != "accepted":
+            ctx.drop(f"own_tx:{verdict}")
+            return None
+        else:
+            ctx.publish("tx", tx.encode())
+        self.nonce += 1
+        return tx
+
+    def produce_block(self) -> None:
+        """Build, import and publish our block when our PoA turn is due (attack hooks around)."""
+        ctx = self._ctx
+        attack = ctx.config.attack
+        if attack is not None:
+            self._inject(attack.before_block(self.attack_context()))
+        due = ctx.ledger.next_block_time_ms(ctx.robot)
+        now_ms = ctx.now_ms()
+        if due is None or now_ms < due:
+            return
+        # A chain that stalled (signer limit, partition) resumes at the current time, never
+        # with a back-dated timestamp: block times are when blocks were made.
+        block = ctx.ledger.build_block(ctx.robot, ctx.seed, max(due, now_ms))
+        if block is None:
+            return
+        plan = BlockPlan(keep=(block,))
+        if attack is not None:
+            plan = attack.produce(block, self.attack_context())
+        for kept in plan.keep:
+            if self._chain.import_block(kept, relay=False):
+                ctx.counters["blocks_produced"] += 1
+                ctx.publish("block", kept.encode())
+        for forged in plan.forged:
+            ctx.publish("block", forged.encode())
+
+    # -- attacks (node.attacks: a Byzantine node's hooks) ------------------------------------------
+
+    def attack_context(self) -> AttackContext:
+        """What an attack may see of this node now."""
+        ctx = self._ctx
+        return AttackContext(
+            ctx.robot,
+            ctx.genesis,
+            ctx.seed,
+            ctx.ledger,
+            self.rng,
+            ctx.now,
+            self.nonce,
+            self.attack_memory,
+            ctx.counters,
+        )
+
+    def _inject(self, injection: Injection) -> None:
+        """Sign and send an attack's proposals, publish its raw payloads."""
+        for proposal in injection.proposals:
+            self._submit(proposal)
+        if injection.proposals:
+            self._backlog.save_mempool()
+        for topic, payload in injection.payloads:
+            self._ctx.publish(topic, payload)
