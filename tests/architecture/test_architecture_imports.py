@@ -1,7 +1,10 @@
 """The rooms of docs/architecture.md keep their import rules: a pure deterministic core, Zenoh in
-one adapter, GTSAM in the mapping back end only."""
+one adapter, GTSAM in the mapping back end only, and a node runtime that loads none of its
+edges (store, optimiser, transport) even transitively."""
 
 import ast
+import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -33,16 +36,30 @@ ONLY_IN = {
 }
 
 
-def imported_modules(path: Path) -> set[str]:
-    """Top-level names of every module ``path`` imports (anywhere in the file)."""
+# The node runtime's edges: the drivers inject them (node.runtime.ports), the runtime never
+# imports them.
+RUNTIME_EDGES = (
+    "node.store", "node.service", "node.transport", "node.mapping.pgo",
+    "node.mapping.incremental", "simulator", "dashboard", "bftslam",
+)  # fmt: skip
+NEVER_LOADED_BY_THE_RUNTIME = ("gtsam", "sqlite3", "_sqlite3", "zenoh")
+
+
+def imported_module_names(path: Path) -> set[str]:
+    """Full dotted names of every module ``path`` imports (anywhere in the file)."""
     tree = ast.parse(path.read_text(), str(path))
     names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            names.update(alias.name.split(".")[0] for alias in node.names)
+            names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module.split(".")[0])
+            names.add(node.module)
     return names
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Top-level names of every module ``path`` imports (anywhere in the file)."""
+    return {name.split(".")[0] for name in imported_module_names(path)}
 
 
 def sources() -> list[Path]:
@@ -73,3 +90,41 @@ def test_the_rule_checker_sees_imports_inside_functions(tmp_path):
     sample = tmp_path / "sample.py"
     sample.write_text("def f():\n    import time\n    from zenoh import Config\n")
     assert imported_modules(sample) == {"time", "zenoh"}
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted((ROOT / "node" / "runtime").glob("*.py")),
+    ids=lambda p: str(p.relative_to(ROOT)),
+)
+def test_the_runtime_package_imports_none_of_its_edges(path):
+    names = imported_module_names(path)
+    bad = sorted(
+        n for n in names for edge in RUNTIME_EDGES if n == edge or n.startswith(edge + ".")
+    )
+    assert not bad, f"{path.relative_to(ROOT)} imports {bad}: inject it (node.runtime.ports)"
+
+
+def loaded_after(statement: str) -> set[str]:
+    """Modules in ``sys.modules`` after running ``statement`` in a fresh interpreter."""
+    code = f"{statement}; import json, sys; print(json.dumps(sorted(sys.modules)))"
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    return set(json.loads(done.stdout))
+
+
+def heavy(modules: set[str]) -> set[str]:
+    return {m for m in modules if m.split(".")[0] in NEVER_LOADED_BY_THE_RUNTIME}
+
+
+def test_importing_the_node_runtime_loads_no_gtsam_sqlite_nor_zenoh():
+    loaded = loaded_after("import node.runtime")
+    assert "node.runtime.router" in loaded
+    assert not heavy(loaded), f"import node.runtime loads {sorted(heavy(loaded))}"
+
+
+def test_the_import_check_sees_what_the_edges_load():
+    """The check above can fail: the store and the optimiser do load SQLite and GTSAM."""
+    loaded = loaded_after("import node.store, node.mapping.pgo")
+    assert {"sqlite3", "gtsam"} <= heavy(loaded)
