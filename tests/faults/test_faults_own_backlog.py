@@ -6,6 +6,7 @@ from contracts import RefusalReason, Status
 from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
+from node.mapping.pgo import optimise
 from node.messages import ClockTick, LoopClosureMeasurement, ProximityGraph, encode_message
 from node.runtime import NodeConfig, NodeRuntime
 from node.store import BlockStore
@@ -16,7 +17,7 @@ COVARIANCE = (0.0025, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 1e-4)
 
 def node(genesis, store=None):
     config = NodeConfig(robot=0, pgo_interval_s=1e9, pgo_on_finish=False)
-    runtime = NodeRuntime(config, genesis, crypto.dev_key(0), store=store)
+    runtime = NodeRuntime(config, genesis, crypto.dev_key(0), store, optimiser=optimise)
     graph = ProximityGraph(0.0, ())
     runtime.handle(KEYS.swarm_topic("proximity"), encode_message(graph))
     return runtime
@@ -54,15 +55,15 @@ def test_a_stalled_chain_backlogs_own_proposals_and_a_restart_keeps_them(tmp_pat
         assert own_drops(first) == {}
         assert len(first.ledger.mempool_transactions()) <= window
         assert first.counters["own_tx_backlogged"] >= 150 - window
-        held = len(first.ledger.mempool_transactions()) + len(first._backlog)
+        held = len(first.ledger.mempool_transactions()) + len(first.backlog.pending)
         assert held + first.ledger.state.next_nonce(0) == 150
     # kill -9: no finish(); the new process opens the same store.
     with BlockStore(tmp_path / "ledger.sqlite", genesis) as store:
         second = node(genesis, store)
-        assert len(second.ledger.mempool_transactions()) + len(second._backlog) == held
+        assert len(second.ledger.mempool_transactions()) + len(second.backlog.pending) == held
         measure(second, 1)
         nonces = sorted(
-            tx.nonce for tx in (*second.ledger.mempool_transactions(), *second._backlog)
+            tx.nonce for tx in (*second.ledger.mempool_transactions(), *second.backlog.pending)
         )
         assert nonces == list(range(150 - held, 151))
 
@@ -76,7 +77,7 @@ def test_the_backlog_drains_into_blocks_as_the_chain_moves(tmp_path):
     clock(runtime, 200.0)
     records = runtime.ledger.state.contract.records
     assert len(records) == 400 and all(r.proposal.sender == 0 for r in records)
-    assert not runtime._backlog and not runtime.ledger.mempool_transactions()
+    assert not runtime.backlog.pending and not runtime.ledger.mempool_transactions()
     assert own_drops(runtime) == {}
     # All recorded by the contract (past the initial balance of 100 stakes, refused as broke).
     assert [r.proposal.scene for r in records] == [f"s{k}" for k in range(400)]
