@@ -132,12 +132,18 @@ class Ledger:
         max_mempool: int = 4096,
         max_orphans: int = 256,
         max_nonce_ahead: int = 64,
+        max_per_sender: int | None = None,
+        max_gap_age_blocks: int = 32,
     ) -> None:
         self.genesis = genesis
         self.state_cache_size = state_cache_size
         self.max_mempool = max_mempool
         self.max_orphans = max_orphans
         self.max_nonce_ahead = max_nonce_ahead
+        self.max_per_sender = max_nonce_ahead + 1 if max_per_sender is None else max_per_sender
+        """Mempool slots of one sender (default: its whole nonce window)."""
+        self.max_gap_age_blocks = max_gap_age_blocks
+        """Blocks a transaction may wait behind a missing nonce of its sender before expiry."""
         gblock = genesis_block(genesis)
         self._genesis_hash = gblock.hash
         self._genesis_state = LedgerState(genesis)
@@ -146,6 +152,12 @@ class Ledger:
         self._state = self._genesis_state
         self._cache: OrderedDict[bytes, LedgerState] = OrderedDict()
         self._mempool: dict[bytes, Transaction] = {}
+        self._slots: dict[int, dict[int, bytes]] = {}
+        """Mempool index: sender -> nonce -> tx id (one transaction per (sender, nonce))."""
+        self._admitted_at: dict[bytes, int] = {}
+        """Mempool tx id -> head height when it was admitted (gap-nonce expiry)."""
+        self.evicted_txs = 0
+        self.expired_txs = 0
         self._orphans: dict[bytes, dict[bytes, Block]] = {}
         self._orphan_count = 0
         self._by_signer_height: dict[tuple[int, int], bytes] = {}
@@ -255,7 +267,13 @@ class Ledger:
 
         Reasons: the ``InvalidTransaction`` codes of ``verify_transaction``, ``replay`` (nonce
         already used in the head state), ``nonce_too_far`` (more than ``max_nonce_ahead``
-        ahead), ``mempool_full``. Rejections are counted in ``rejected_txs``.
+        ahead), ``nonce_taken`` (the mempool holds another transaction of that sender at that
+        nonce: first seen wins), ``sender_quota`` (the sender holds ``max_per_sender``),
+        ``mempool_full``. Rejections are counted in ``rejected_txs``.
+
+        Fairness: a full mempool makes room by evicting the highest-nonce transaction of the
+        sender holding the most, when that sender holds at least two more than ``tx``'s sender,
+        so one sender's flood never keeps another's transaction out (``evicted_txs``).
         """
         if tx.tx_id in self._mempool:
             return DUPLICATE
@@ -273,21 +291,58 @@ class Ledger:
             return self._reject_tx("nonce_too_far")
         if tx.tx_id in self._mempool:
             return DUPLICATE
-        if len(self._mempool) >= self.max_mempool:
+        slots = self._slots.get(tx.sender, {})
+        if tx.nonce in slots:
+            return self._reject_tx("nonce_taken")
+        if len(slots) >= self.max_per_sender:
+            return self._reject_tx("sender_quota")
+        if len(self._mempool) >= self.max_mempool and not self._evict_for(tx.sender):
             return self._reject_tx("mempool_full")
         self._mempool[tx.tx_id] = tx
+        self._slots.setdefault(tx.sender, {})[tx.nonce] = tx.tx_id
+        self._admitted_at[tx.tx_id] = len(self._canonical) - 1
         return ACCEPTED
+
+    def _evict_for(self, sender: int) -> bool:
+        """Free one slot for ``sender`` from the largest sender, if that is fair."""
+        own = len(self._slots.get(sender, ()))
+        top = max(self._slots, key=lambda s: (len(self._slots[s]), s), default=None)
+        if top is None or len(self._slots[top]) < own + 2:
+            return False
+        self._drop_tx(self._slots[top][max(self._slots[top])])
+        self.evicted_txs += 1
+        return True
+
+    def _drop_tx(self, tx_id: bytes) -> None:
+        tx = self._mempool.pop(tx_id)
+        del self._admitted_at[tx_id]
+        slots = self._slots[tx.sender]
+        del slots[tx.nonce]
+        if not slots:
+            del self._slots[tx.sender]
 
     def _reject_tx(self, reason: str) -> str:
         self.rejected_txs[reason] = self.rejected_txs.get(reason, 0) + 1
         return reason
 
     def _prune_mempool(self) -> None:
-        stale = [
-            tid for tid, tx in self._mempool.items() if tx.nonce < self._state.next_nonce(tx.sender)
-        ]
+        """Drop transactions whose nonce the head used, and expire those waiting behind a
+        missing nonce of their sender for more than ``max_gap_age_blocks``."""
+        height = len(self._canonical) - 1
+        stale: list[bytes] = []
+        for sender, slots in self._slots.items():
+            nxt = self._state.next_nonce(sender)
+            for nonce in sorted(slots):
+                tid = slots[nonce]
+                if nonce < nxt:
+                    stale.append(tid)
+                elif nonce == nxt:
+                    nxt += 1  # includable now (or after its predecessors)
+                elif height - self._admitted_at[tid] > self.max_gap_age_blocks:
+                    stale.append(tid)
+                    self.expired_txs += 1
         for tid in stale:
-            del self._mempool[tid]
+            self._drop_tx(tid)
 
     # -- block import --------------------------------------------------------------------------
 

@@ -28,7 +28,7 @@ from node.runtime.context import NodeContext
 from node.runtime.ports import NodeStore
 from node.transaction import Transaction, make_proposal_tx
 
-BACKLOG_VERDICTS = ("nonce_too_far", "mempool_full")
+BACKLOG_VERDICTS = ("nonce_too_far", "sender_quota", "mempool_full")
 """Mempool verdicts on our own transactions that mean "not yet": they wait in the backlog."""
 MAX_BACKLOG = 100_000
 """Own transactions kept waiting at most (a day of a robot's measurements)."""
