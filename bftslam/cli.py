@@ -32,6 +32,7 @@ COMMAND_MODULES = (
     "bftslam.commands.swarm",
     "bftslam.commands.dashboard",
     "bftslam.commands.experiment",
+    "bftslam.commands.calibrate",
 )
 
 

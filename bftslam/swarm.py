@@ -551,7 +551,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         supervisor.stop("router")
     summary = _evaluate(opts, interrupted)
     if faults is not None:
-        from bftslam.evaluation.export import write_json
+        from runfiles.export import write_json
 
         faults.patch_summary(summary)
         write_json(opts.out / "evaluation" / "summary.json", summary)

@@ -3,7 +3,7 @@
 ``build_map(model, snapshot, max_points)``:
 
 - the node's latest estimate, aligned to ground truth (one joint Umeyama,
-  ``bftslam.evaluation.ape``) when the ground truth of at least two of its keyframes is known,
+  ``runfiles.ape``) when the ground truth of at least two of its keyframes is known,
   else in the node's own frame; the APE of that alignment;
 - every trajectory (estimate and ground truth) thinned by ``thin`` to ``max_points`` poses (the
   APE and the loop-closure end points use every pose); map coordinates are rounded to
@@ -23,7 +23,6 @@ import math
 from collections.abc import Sequence
 from typing import TypeVar
 
-from bftslam.evaluation.ape import ApeResult, align_poses, ape
 from dashboard.read_model import NodeSnapshot, ReadModel
 from dashboard.schemas import (
     ApeSummary,
@@ -34,6 +33,7 @@ from dashboard.schemas import (
     RobotPosition,
     Trajectory,
 )
+from runfiles.ape import ApeResult, align_poses, ape
 
 Pose = tuple[float, float, float]
 Trajs = dict[int, dict[int, Pose]]

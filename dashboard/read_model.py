@@ -2,7 +2,7 @@
 
 ``ReadModel.ingest(key, payload)`` takes the raw publications of the swarm's key space (the keys
 of ``node.keys``); ``ReadModel.ingest_record(key, record)`` takes the JSON records of a recording
-(``bftslam.recorder.read_run``, where binary topics are ``node.wire.payload_to_json`` views);
+(``runfiles.recording.read_run``, where binary topics are ``node.wire.payload_to_json`` views);
 ``ReadModel.from_mcap(path)`` replays a whole recording. What is kept::
 
     robot/<id>/status     latest status per node, and the latest *full* one (loop closures)
@@ -222,9 +222,9 @@ class ReadModel:
 
     @classmethod
     def from_mcap(cls, path: str | Path, swarm: str | None = None) -> ReadModel:
-        """Replay a recording (``bftslam.recorder.read_run``); raises ``OSError``/``ValueError``
+        """Replay a recording (``runfiles.recording.read_run``); raises ``OSError``/``ValueError``
         when the file cannot be read or is not MCAP (bad records inside are counted drops)."""
-        from bftslam.recorder import read_run
+        from runfiles.recording import read_run
 
         model = cls(swarm)
         model.ingest_records((topic, t_ns / 1e9, rec) for topic, t_ns, rec in read_run(path))

@@ -52,6 +52,7 @@ print("\n".join(p["build-system"]["requires"]))' >/tmp/build-requirements.txt; \
     /opt/bftslam/bin/pip install -q $offline -r /tmp/build-requirements.txt
 COPY contracts /src/contracts
 COPY node /src/node
+COPY runfiles /src/runfiles
 COPY simulator /src/simulator
 COPY dashboard /src/dashboard
 COPY bftslam /src/bftslam

@@ -1,6 +1,7 @@
 """Calibrate the odometry alphas against the thesis's dead-reckoning RMSE (0.867 m).
 
-Procedure (``python -m simulator.calibrate [--seeds 0 1 ... 7] [--target 0.867]``):
+Procedure (``bftslam calibrate [--seeds 0 1 ... 7] [--target 0.867]``, the command in
+``bftslam.commands.calibrate``):
 
 1. Run the scenario once per seed and keep every keyframe's true pose. The random walk and
    the keyframe times do not depend on the alphas (control and odometry use separate
@@ -8,7 +9,7 @@ Procedure (``python -m simulator.calibrate [--seeds 0 1 ... 7] [--target 0.867]`
 2. For a candidate ``alphas = k * ALPHA_SHAPE`` re-sample each robot's keyframe odometry with
    the very generator the simulation would use (same ``SeedSequence`` path), dead-reckon from
    the robot's TRUE initial pose, and compute the translation APE RMSE of all 8 robots' keyframes
-   after ONE joint SE(2) Umeyama alignment, no scale (``bftslam.evaluation.ape``).
+   after ONE joint SE(2) Umeyama alignment, no scale (``runfiles.ape``).
 3. Bisect ``log k`` until the mean RMSE over the seeds matches the target.
 
 The result (defaults in ``simulator.scenario.THESIS_ODOMETRY_ALPHAS``) is recorded in
@@ -17,16 +18,15 @@ The result (defaults in ``simulator.scenario.THESIS_ODOMETRY_ALPHAS``) is record
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from collections.abc import Sequence
 
 import numpy as np
 
 from contracts.se2 import Pose2, se2_between, se2_compose
+from runfiles.ape import ape
 from simulator.odometry import Alphas, sample_odometry
-from simulator.scenario import Scenario, default_scenario
+from simulator.scenario import Scenario
 from simulator.simulation import Simulation
 
 THESIS_DEAD_RECKONING_RMSE = 0.867
@@ -43,8 +43,8 @@ CALIBRATION_RESULTS: dict[int, float] = {
     7: 0.717,
 }
 """Dead-reckoning RMSE (m) per seed with the default alphas (mean 0.867 m, k = 3.839e-05,
-seeds 0-7, thesis scenario, 2400 s); reproduce with ``python -m simulator.calibrate --check
---seeds 0 1 2 3 4 5 6 7``."""
+seeds 0-7, thesis scenario, 2400 s); reproduce with ``bftslam calibrate --check --seeds 0 1 2 3
+4 5 6 7``."""
 
 
 def true_keyframes(scenario: Scenario, seed: int) -> tuple[tuple[Pose2, ...], list[list[Pose2]]]:
@@ -62,8 +62,6 @@ def dead_reckoning_rmse(
 
     Re-samples odometry exactly as ``Simulation(seed)`` does for the same keyframes.
     """
-    from bftslam.evaluation.ape import ape
-
     odometry_ss = np.random.SeedSequence(seed).spawn(4)[1]
     rngs = [np.random.Generator(np.random.PCG64(s)) for s in odometry_ss.spawn(len(truth))]
     est: dict[int, dict[int, Pose2]] = {}
@@ -99,31 +97,3 @@ def calibrate(
             hi = mid
     k = math.exp((lo + hi) / 2)
     return k, rmses(k)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: calibrate, or with ``--check`` report the defaults' RMSE per seed."""
-    parser = argparse.ArgumentParser(prog="python -m simulator.calibrate")
-    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(8)))
-    parser.add_argument("--target", type=float, default=THESIS_DEAD_RECKONING_RMSE)
-    parser.add_argument("--check", action="store_true", help="evaluate the default alphas")
-    args = parser.parse_args(argv)
-    scenario = default_scenario()
-    if args.check:
-        values = []
-        for seed in args.seeds:
-            init, truth = true_keyframes(scenario, seed)
-            values.append(dead_reckoning_rmse(init, truth, scenario.odometry_alphas, seed))
-            print(f"seed {seed}: dead-reckoning RMSE {values[-1]:.3f} m")
-        print(f"mean {np.mean(values):.3f} m  (alphas {scenario.odometry_alphas})")
-        return 0
-    k, values = calibrate(scenario, args.seeds, args.target)
-    alphas = tuple(float(f"{k * a:.3g}") for a in ALPHA_SHAPE)
-    for seed, v in zip(args.seeds, values, strict=True):
-        print(f"seed {seed}: dead-reckoning RMSE {v:.3f} m")
-    print(f"k = {k:.4g}; mean RMSE {np.mean(values):.3f} m; alphas (3 s.f.) = {alphas}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -35,7 +35,7 @@ GTSAM's ``BetweenFactorPose2``, g2o): the covariance of the right perturbation `
 it, a 0.5 rad turn in place (rot1 = 0: no lateral noise at the start frame) claimed a lateral
 std of 3e-5 m in the end frame against a real ~4e-4 m (mean whitened chi2 ~80 instead of 3).
 
-Calibration (``python -m simulator.calibrate``, docs/simulator.md): alphas of the fixed shape
+Calibration (``bftslam calibrate``, docs/simulator.md): alphas of the fixed shape
 ``k * (1, 1, 1/3, 1/12)``; ``k`` bisected (in log) so that the thesis scenario's 8-robot dead
 reckoning (each robot anchored at its true initial pose, one joint SE(2) Umeyama alignment of
 all keyframes of all robots, no scale) has a mean APE translation RMSE over seeds 0-7 equal to

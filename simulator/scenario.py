@@ -79,7 +79,7 @@ THESIS_INITIAL_POSES: tuple[Pose2, ...] = (
     (10.5, -5.5, _HALF_PI),
 )
 
-# Calibrated by ``python -m simulator.calibrate`` (see simulator/odometry.py and
+# Calibrated by ``bftslam calibrate`` (see simulator/odometry.py and
 # docs/simulator.md): 8-robot dead-reckoning APE RMSE over 2400 s ~ 0.87 m.
 THESIS_ODOMETRY_ALPHAS: tuple[float, float, float, float] = (3.84e-05, 3.84e-05, 1.28e-05, 3.2e-06)
 

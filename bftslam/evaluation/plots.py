@@ -16,8 +16,8 @@ from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from bftslam.evaluation.ape import ApeResult
 from contracts.se2 import Pose2
+from runfiles.ape import ApeResult
 
 TABLEAU_10 = (
     "#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2",

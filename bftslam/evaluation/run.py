@@ -1,6 +1,6 @@
 """Evaluate one recorded run (an MCAP file of ``bftslam record``) from one node's point of view.
 
-Inputs read from the recording (``bftslam.recorder.read_run``), ``<p>`` = ``bftslam/<swarm>``:
+Inputs read from the recording (``runfiles.recording.read_run``), ``<p>`` = ``bftslam/<swarm>``:
 
 - ``<p>/run``: run metadata (``mode``, ``robots``, ``byzantine``, ``attack``, ``duration_s``,
   ``seed``, ``wall_start``); the last one wins.
@@ -17,7 +17,7 @@ Inputs read from the recording (``bftslam.recorder.read_run``), ``<p>`` = ``bfts
   (``bftslam.evaluation.faults``); an in-process run sets ``RunData.fault_report`` itself.
 
 ``evaluate`` computes the summary (APE with ONE joint SE(2) Umeyama alignment over every robot
-of the node's map, ``bftslam.evaluation.ape``); ``write_outputs`` writes ``summary.json``, TUM
+of the node's map, ``runfiles.ape``); ``write_outputs`` writes ``summary.json``, TUM
 trajectories, the g2o graph and PNG plots. A missing input raises ``RunDataError`` whose one-line
 message names the topic.
 """
@@ -35,14 +35,14 @@ from typing import Any
 
 from mcap.exceptions import McapError
 
-from bftslam.evaluation.ape import ApeResult, align_poses, ape
-from bftslam.evaluation.export import write_g2o, write_json, write_tum
 from bftslam.evaluation.faults import FaultTimeline
-from bftslam.recorder import read_run
 from contracts.se2 import Pose2, wrap_angle
 from node import messages
 from node.errors import DecodeError
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
+from runfiles.ape import ApeResult, align_poses, ape
+from runfiles.export import write_g2o, write_json, write_tum
+from runfiles.recording import read_run
 
 Trajectories = dict[int, dict[int, Pose2]]
 LoopClosureKey = tuple[str, int, int, int, int]

@@ -27,9 +27,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from bftslam.evaluation.ape import ape
 from bftslam.experiment.results import select
 from contracts.se2 import Pose2
+from runfiles.ape import ape
 
 MODE_ORDER = ("deadreckoning", "unsecured", "gnc", "secured")
 MODE_COLOURS = {

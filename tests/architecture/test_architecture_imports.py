@@ -11,7 +11,19 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("contracts", "node", "simulator", "dashboard", "bftslam")
+PACKAGES = ("contracts", "node", "runfiles", "simulator", "dashboard", "bftslam")
+
+# The rooms each room may import (docs/architecture.md, "Rooms"): every import points down.
+MAY_IMPORT = {
+    "contracts": {"contracts"},
+    "node": {"contracts", "node"},
+    "runfiles": {"contracts", "node", "runfiles"},
+    "simulator": {"contracts", "node", "runfiles", "simulator"},
+    "dashboard": {"contracts", "node", "runfiles", "dashboard"},
+    "bftslam": set(PACKAGES),
+}
+# Outside the project's rooms, the bottom room holds files and numbers only.
+RUNFILES_THIRD_PARTY = {"numpy", "mcap"}
 
 # The pure core: no I/O, no clock, no threads (docs/architecture.md, "Rooms").
 PURE = [
@@ -84,6 +96,42 @@ def test_the_contract_imports_only_the_standard_library_numpy_and_itself():
 def test_heavy_dependencies_stay_in_their_adapter(module):
     users = {str(p.relative_to(ROOT)) for p in sources() if module in imported_modules(p)}
     assert users == ONLY_IN[module]
+
+
+def rooms_imported(path: Path) -> set[str]:
+    """The project rooms ``path`` imports (absolute imports, anywhere in the file)."""
+    return imported_modules(path) & set(PACKAGES)
+
+
+@pytest.mark.parametrize("room", PACKAGES)
+def test_every_import_between_rooms_points_down(room):
+    upward = {
+        str(path.relative_to(ROOT)): sorted(rooms_imported(path) - MAY_IMPORT[room])
+        for path in sorted((ROOT / room).rglob("*.py"))
+        if rooms_imported(path) - MAY_IMPORT[room]
+    }
+    assert upward == {}, f"{room}/ imports rooms above it: {upward}"
+
+
+def test_the_bottom_room_imports_only_numpy_mcap_contracts_and_node():
+    allowed = set(sys.stdlib_module_names) | RUNFILES_THIRD_PARTY | MAY_IMPORT["runfiles"]
+    paths = sorted((ROOT / "runfiles").rglob("*.py"))
+    assert len(paths) >= 6
+    for path in paths:
+        extra = imported_modules(path) - allowed
+        assert not extra, f"{path.relative_to(ROOT)} imports {sorted(extra)}"
+
+
+def test_the_room_checker_sees_an_upward_import(tmp_path):
+    sample = tmp_path / "sample.py"
+    sample.write_text("def f():\n    from bftslam.evaluation.run import evaluate\n")
+    assert rooms_imported(sample) - MAY_IMPORT["dashboard"] == {"bftslam"}
+
+
+def test_importing_the_dashboard_and_the_simulator_loads_no_bftslam():
+    loaded = loaded_after("import dashboard.read_model, dashboard.map_view, simulator.calibrate")
+    assert "runfiles.ape" in loaded
+    assert not {m for m in loaded if m.split(".")[0] == "bftslam"}
 
 
 def test_the_rule_checker_sees_imports_inside_functions(tmp_path):

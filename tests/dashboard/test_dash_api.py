@@ -6,12 +6,12 @@ import json
 import pytest
 from fastapi.testclient import TestClient
 
-from bftslam.recorder import RunWriter, decode_payload
 from dashboard.app import create_app
 from dashboard.canonical import MAX_CHAIN_BLOCKS
 from dashboard.map_view import DEFAULT_MAX_POINTS, MAX_MAX_POINTS
 from dashboard.read_model import ReadModel
 from node.keys import Keys
+from runfiles.recording import RunWriter, decode_payload
 
 HEX64 = "ab" * 32
 BYZANTINE = (6, 7)  # of the shared run (conftest.dense_run)

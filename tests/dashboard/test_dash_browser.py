@@ -149,8 +149,8 @@ def test_page_draws_the_live_swarm(live_swarm, tmp_path):
 @pytest.fixture(scope="module")
 def recording(dense_run, tmp_path_factory):
     """The shared in-process run (conftest.dense_run) as an MCAP recording."""
-    from bftslam.recorder import RunWriter, decode_payload
     from node.keys import Keys
+    from runfiles.recording import RunWriter, decode_payload
 
     result, messages = dense_run
     path = tmp_path_factory.mktemp("recording") / "run.mcap"

@@ -13,7 +13,6 @@ from matplotlib.figure import Figure
 from matplotlib.image import imread
 
 from bftslam.bench_pgo import make_synthetic_swarm
-from bftslam.evaluation.ape import ape
 from bftslam.evaluation.plots import (
     TABLEAU_10,
     draw_rmse_bars,
@@ -23,6 +22,7 @@ from bftslam.evaluation.plots import (
     robot_colours,
 )
 from node.mapping.pgo import optimise
+from runfiles.ape import ape
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

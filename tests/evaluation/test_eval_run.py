@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from bftslam import cli
-from bftslam.evaluation.export import read_g2o, read_tum
 from bftslam.evaluation.run import RunDataError, evaluate, load_run
-from bftslam.recorder import RunWriter, read_run
 from contracts.se2 import Pose2, se2_between, se2_compose, se2_inverse, wrap_angle
 from node import messages
+from runfiles.export import read_g2o, read_tum
+from runfiles.recording import RunWriter, read_run
 
 SWARM = "lab"
 P = f"bftslam/{SWARM}"

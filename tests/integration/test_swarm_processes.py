@@ -11,9 +11,9 @@ from collections import Counter
 
 import pytest
 
-from bftslam.recorder import read_run
 from node.genesis import load_genesis
 from node.store import BlockStore
+from runfiles.recording import read_run
 
 pytestmark = pytest.mark.integration
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from bftslam.recorder import read_run
+from runfiles.recording import read_run
 
 pytestmark = pytest.mark.integration
 

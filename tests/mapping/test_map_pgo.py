@@ -8,10 +8,10 @@ import math
 import pytest
 
 from bftslam.bench_pgo import SyntheticSwarm, make_synthetic_swarm
-from bftslam.evaluation.ape import ape
 from contracts.se2 import se2_compose
 from node.mapping.pgo import key_vertex, optimise, vertex_key
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
+from runfiles.ape import ape
 
 
 @pytest.fixture(scope="module")

@@ -15,11 +15,12 @@ import pytest
 from mcap.reader import make_reader
 from test_transport_zenoh import WAIT_S, endpoint
 
-from bftslam import recorder as recorder_module
-from bftslam.recorder import Recorder, read_run
+from bftslam.recorder import Recorder
 from node import messages
 from node.errors import DecodeError
 from node.transport.zenoh_adapter import ZenohSettings, ZenohTransport, run_router
+from runfiles.recording import payloads as payload_module
+from runfiles.recording import read_run
 
 P = "bftslam/lab"
 
@@ -31,7 +32,7 @@ def fake_wire(topic: str, payload: bytes) -> dict[str, Any]:
 
 
 def test_recorder_decodes_and_counts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(recorder_module, "binary_to_json", fake_wire)
+    monkeypatch.setattr(payload_module, "binary_to_json", fake_wire)
     out = tmp_path / "run.mcap"
     rec = Recorder("lab", out)
     rec.start()
@@ -78,7 +79,7 @@ def test_recorder_without_wire_module(tmp_path: Path, monkeypatch: pytest.Monkey
     def missing(topic: str, payload: bytes) -> dict[str, Any]:
         raise ImportError("No module named 'node.wire'")
 
-    monkeypatch.setattr(recorder_module, "binary_to_json", missing)
+    monkeypatch.setattr(payload_module, "binary_to_json", missing)
     rec = Recorder("lab", tmp_path / "r.mcap")
     rec.start()
     rec.on_sample(f"{P}/robot/1/head", b"\x00")

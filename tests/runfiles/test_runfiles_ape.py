@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bftslam.evaluation.ape import ApeStats, align_poses, ape, umeyama_se2
 from contracts.se2 import Pose2, se2_compose
+from runfiles.ape import ApeStats, align_poses, ape, umeyama_se2
 
 
 def random_trajectories(

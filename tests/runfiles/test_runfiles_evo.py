@@ -9,9 +9,9 @@ import pytest
 from evo.core import metrics
 from evo.tools import file_interface
 
-from bftslam.evaluation.ape import ape
-from bftslam.evaluation.export import read_tum, write_tum
 from contracts.se2 import Pose2, se2_compose
+from runfiles.ape import ape
+from runfiles.export import read_tum, write_tum
 
 STATS = ("rmse", "mean", "median", "std", "min", "max")
 

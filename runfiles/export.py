@@ -22,9 +22,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from bftslam.evaluation.ape import ApeResult
 from contracts.se2 import Matrix3, Pose2, wrap_angle
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
+from runfiles.ape import ApeResult
 
 G2O_ROBOT_STRIDE = 1_000_000
 DEFAULT_LOOP_CLOSURE_COVARIANCE: Matrix3 = (0.0025, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 1e-4)

@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from bftslam.bench_pgo import make_synthetic_swarm
-from bftslam.evaluation.ape import ape
-from bftslam.evaluation.export import (
+from node.mapping.pgo import optimise
+from node.mapping.pose_graph import LoopClosureEdge
+from runfiles.ape import ape
+from runfiles.export import (
     ape_table_rows,
     g2o_vertex_id,
     read_csv,
@@ -24,8 +26,6 @@ from bftslam.evaluation.export import (
     write_tum,
     write_tum_trajectories,
 )
-from node.mapping.pgo import optimise
-from node.mapping.pose_graph import LoopClosureEdge
 
 
 def test_tum_round_trip(tmp_path: Path) -> None:

@@ -1,0 +1,119 @@
+"""``RunWriter``: a run's messages into one MCAP file (like a rosbag).
+
+File layout: one MCAP channel per Zenoh key (topic = the key, e.g.
+``bftslam/lab/robot/3/sensor``), ``message_encoding = "json"``; each channel's schema is the
+JSON Schema of its topic kind (``runfiles.recording.schemas``). ``log_time`` is the wall-clock
+receive time (ns since the Unix epoch), ``publish_time`` the message's simulated time ``t`` in ns
+when it has one, else ``log_time``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from mcap.writer import Writer
+
+from runfiles.recording.schemas import MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING, topic_schema
+
+
+def sim_time_ns(message: Mapping[str, Any]) -> int | None:
+    """The message's simulated time ``t`` (s) in ns, ``None`` when absent or invalid."""
+    t = message.get("t")
+    if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or t < 0:
+        return None
+    return round(t * 1e9)
+
+
+class RunWriter:
+    """MCAP writer of a run: one channel per key, a JSON Schema per topic kind.
+
+    ``write(topic, message, log_time_ns)`` stores the dict ``message`` as compact JSON. Not
+    thread-safe: one thread owns it (the recorder's writer thread, or a test). Use as a context
+    manager or call ``close`` (which writes the MCAP summary; idempotent).
+    """
+
+    def __init__(self, path: str | Path, chunk_size: int = 512 * 1024) -> None:
+        self.path = Path(path)
+        self._stream: IO[bytes] = self.path.open("wb")
+        self._writer = Writer(self._stream, chunk_size=chunk_size)
+        self._writer.start(profile=PROFILE, library="bftslam.recorder")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence = 0
+        self.messages = 0
+        self.bytes = 0
+        self._closed = False
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @property
+    def channels(self) -> int:
+        """Number of channels (distinct keys) written so far."""
+        return len(self._channels)
+
+    def _channel(self, topic: str) -> int:
+        channel = self._channels.get(topic)
+        if channel is None:
+            kind = topic.rsplit("/", 1)[-1]
+            schema = self._schemas.get(kind)
+            if schema is None:
+                data = json.dumps(topic_schema(kind), separators=(",", ":")).encode()
+                schema = self._writer.register_schema(f"bftslam.{kind}", SCHEMA_ENCODING, data)
+                self._schemas[kind] = schema
+            channel = self._writer.register_channel(topic, MESSAGE_ENCODING, schema)
+            self._channels[topic] = channel
+        return channel
+
+    def write(
+        self,
+        topic: str,
+        message: Mapping[str, Any],
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+    ) -> int:
+        """Append ``message`` on channel ``topic``; return the bytes of its JSON.
+
+        ``publish_time_ns`` defaults to ``sim_time_ns(message)``, else ``log_time_ns``. Raises
+        ``ValueError`` when ``message`` is not JSON-serialisable (e.g. NaN), before writing.
+        """
+        if self._closed:
+            raise ValueError(f"{self.path}: run writer is closed")
+        data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        if publish_time_ns is None:
+            publish_time_ns = sim_time_ns(message)
+        channel = self._channel(topic)
+        self._sequence += 1
+        self._writer.add_message(
+            channel_id=channel,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+            sequence=self._sequence & 0xFFFFFFFF,
+        )
+        self.messages += 1
+        self.bytes += len(data)
+        return len(data)
+
+    def close(self) -> None:
+        """Finish the MCAP file (summary, indexes) and close it."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._stream.close()
