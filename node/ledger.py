@@ -134,6 +134,8 @@ class Ledger:
         max_nonce_ahead: int = 64,
         max_per_sender: int | None = None,
         max_gap_age_blocks: int = 32,
+        checkpoint_interval: int = 32,
+        max_invalid_memo: int = 1024,
     ) -> None:
         self.genesis = genesis
         self.state_cache_size = state_cache_size
@@ -144,6 +146,10 @@ class Ledger:
         """Mempool slots of one sender (default: its whole nonce window)."""
         self.max_gap_age_blocks = max_gap_age_blocks
         """Blocks a transaction may wait behind a missing nonce of its sender before expiry."""
+        self.checkpoint_interval = checkpoint_interval
+        """Canonical heights whose post-state is kept for good, so that the state of any
+        canonical block is at most this many re-executions away."""
+        self.max_invalid_memo = max_invalid_memo
         gblock = genesis_block(genesis)
         self._genesis_hash = gblock.hash
         self._genesis_state = LedgerState(genesis)
@@ -151,6 +157,9 @@ class Ledger:
         self._canonical: list[bytes] = [gblock.hash]
         self._state = self._genesis_state
         self._cache: OrderedDict[bytes, LedgerState] = OrderedDict()
+        self._checkpoints: dict[bytes, LedgerState] = {}
+        self._invalid_memo: OrderedDict[bytes, tuple[str, str]] = OrderedDict()
+        """Blocks known to be invalid: ``_memo_key`` -> (reason, detail), least recent first."""
         self._mempool: dict[bytes, Transaction] = {}
         self._slots: dict[int, dict[int, bytes]] = {}
         """Mempool index: sender -> nonce -> tx id (one transaction per (sender, nonce))."""
@@ -224,6 +233,11 @@ class Ledger:
     def block_count(self) -> int:
         """Valid known blocks, genesis included."""
         return len(self._nodes)
+
+    @property
+    def invalid_memo_size(self) -> int:
+        """Blocks remembered as invalid (at most ``max_invalid_memo``)."""
+        return len(self._invalid_memo)
 
     @property
     def orphan_count(self) -> int:
@@ -354,6 +368,11 @@ class Ledger:
         pooled = self._orphans.get(block.header.parent_hash)
         if pooled is not None and h in pooled:
             return ImportResult(ORPHAN, h, block.height)
+        memo_key = _memo_key(block)
+        known_bad = self._invalid_memo.get(memo_key)
+        if known_bad is not None:
+            self._invalid_memo.move_to_end(memo_key)
+            return self._invalid(block, InvalidBlock(*known_bad))
         try:
             self._check_stateless(block)
         except InvalidBlock as exc:
@@ -370,7 +389,14 @@ class Ledger:
         return result
 
     def _invalid(self, block: Block, exc: InvalidBlock) -> ImportResult:
+        """Count the refusal; remember it unless it may change (``_UNMEMOISED``)."""
         self.rejected_blocks[exc.reason] = self.rejected_blocks.get(exc.reason, 0) + 1
+        if exc.reason not in _UNMEMOISED:
+            key = _memo_key(block)
+            self._invalid_memo[key] = (exc.reason, exc.detail)
+            self._invalid_memo.move_to_end(key)
+            while len(self._invalid_memo) > self.max_invalid_memo:
+                self._invalid_memo.popitem(last=False)
         return ImportResult(INVALID, block.hash, block.height, exc.reason, exc.detail)
 
     def _check_stateless(self, block: Block) -> None:
@@ -435,6 +461,7 @@ class Ledger:
         if header.parent_hash == head.hash:
             self._canonical.append(h)
             self._state = state
+            self._checkpoint(info, state)
             self._prune_mempool()
             return ImportResult(EXTENDED, h, block.height)
         return self._reorg(info, state)
@@ -452,6 +479,7 @@ class Ledger:
         removed = self._canonical[fork_height + 1 :]
         self._canonical = self._canonical[: fork_height + 1] + branch
         self._state = state
+        self._checkpoint(info, state)
         new_ids = {tid for bh in branch for tid in self._nodes[bh].block.tx_ids}
         old_txs = [tx for bh in removed for tx in self._nodes[bh].block.transactions]
         orphaned = [tx for tx in old_txs if tx.tx_id not in new_ids]
@@ -507,15 +535,21 @@ class Ledger:
         while len(self._cache) > self.state_cache_size:
             self._cache.popitem(last=False)
 
+    def _checkpoint(self, info: BlockInfo, state: LedgerState) -> None:
+        """Keep the post-state of a new canonical head at a checkpoint height for good."""
+        if info.height % self.checkpoint_interval == 0:
+            self._checkpoints[info.hash] = state
+
     def _state_at(self, block_hash: bytes) -> LedgerState:
         """Post-state of a known block (read-only), re-executing from the nearest cached one."""
         if block_hash == self._canonical[-1]:
             return self._state
         if block_hash == self._genesis_hash:
             return self._genesis_state
-        cached = self._cache.get(block_hash)
+        cached = self._cache.get(block_hash) or self._checkpoints.get(block_hash)
         if cached is not None:
-            self._cache.move_to_end(block_hash)
+            if block_hash in self._cache:
+                self._cache.move_to_end(block_hash)
             return cached
         path: list[Block] = []
         cursor = self._nodes[block_hash]
@@ -528,7 +562,7 @@ class Ledger:
             elif cursor.hash == self._canonical[-1]:
                 base = self._state
             else:
-                base = self._cache.get(cursor.hash)
+                base = self._cache.get(cursor.hash) or self._checkpoints.get(cursor.hash)
         state = base
         for blk in reversed(path):
             state = self._execute(blk, state, verify=False)
@@ -623,6 +657,19 @@ class Ledger:
     def import_blocks(self, blocks: Iterable[Block], now_ms: int) -> list[ImportResult]:
         """``import_block`` each in turn."""
         return [self.import_block(b, now_ms) for b in blocks]
+
+
+_UNMEMOISED = frozenset({"timestamp", "bad_tx_root", "too_large"})
+"""Refusals not remembered: a future timestamp becomes valid as time passes, and a block
+whose transactions do not match its header's tx root says nothing about that header."""
+
+
+def _memo_key(block: Block) -> bytes:
+    """What identifies a block's full content: its hash (which binds the tx ids through the tx
+    root) and its transactions' signatures (which tx ids exclude). A malleated copy of a valid
+    block thus never poisons the memo for the genuine one."""
+    signatures = b"".join(tx.signature for tx in block.transactions)
+    return block.hash + crypto.sha256(signatures)
 
 
 def _tx_order(tx: Transaction) -> tuple[int, int, bytes]:

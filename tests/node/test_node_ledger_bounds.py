@@ -1,0 +1,127 @@
+"""Ledger bounds against a Byzantine signer (issue 12, item 3): what one bad block may cost.
+
+A block with a bad state root on a deep parent re-executed the chain from genesis (1,401
+re-executions, 23 s of CPU for one 300-byte block), and the same invalid block could be
+replayed forever.
+"""
+
+from __future__ import annotations
+
+import pytest
+from node_scenarios import FAR, forge, genesis4, produce, tx
+
+from node.block import Block
+from node.ledger import Ledger
+from node.transaction import Transaction
+
+G = genesis4()
+
+
+@pytest.fixture(scope="module")
+def long_chain() -> Ledger:
+    """200 blocks with a transaction in every one."""
+    ledger = Ledger(G)
+    for h in range(1, 201):
+        produce(ledger, txs=[tx(G, h % 4, h // 4)])
+    return ledger
+
+
+def replica(source: Ledger, **kwargs: int) -> Ledger:
+    ledger = Ledger(G, **kwargs)
+    for h in range(1, source.head.height + 1):
+        block = source.canonical_block(h)
+        assert block is not None
+        assert ledger.import_block(block, FAR).accepted
+    return ledger
+
+
+def executions(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Count ``Ledger._execute`` calls (one per block re-executed or validated)."""
+    calls: list[int] = []
+    original = Ledger._execute
+
+    def counting(self: Ledger, block: Block, *args: object, **kwargs: object) -> object:
+        calls.append(block.height)
+        return original(self, block, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(Ledger, "_execute", counting)
+    return calls
+
+
+def bad_root_on(source: Ledger, parent_height: int) -> Block:
+    """A block signed by a valid key on canonical block ``parent_height``, bad state root."""
+    fork = Ledger(G)
+    for h in range(1, parent_height + 1):
+        block = source.canonical_block(h)
+        assert block is not None
+        fork.import_block(block, FAR)
+    signer = next(s for s in range(4) if fork.can_sign(s))
+    good = produce(fork, signer=signer, import_it=False)
+    return forge(good, signer, state_root=bytes(32))
+
+
+def test_bad_state_root_on_a_deep_parent_costs_bounded_re_execution(
+    long_chain: Ledger, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ledger = replica(long_chain)
+    bad = bad_root_on(long_chain, 130)  # the state cache holds only the last 64 states
+    calls = executions(monkeypatch)
+    res = ledger.import_block(bad, FAR)
+    assert res.status == "invalid" and res.reason == "bad_state_root"
+    assert len(calls) <= 33  # one checkpoint interval and the block itself; was 131
+    assert ledger.head.height == 200
+
+
+def test_an_invalid_block_is_remembered(
+    long_chain: Ledger, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ledger = replica(long_chain)
+    bad = bad_root_on(long_chain, 190)
+    assert ledger.import_block(bad, FAR).reason == "bad_state_root"
+    calls = executions(monkeypatch)
+    for _ in range(100):
+        res = ledger.import_block(bad, FAR)
+        assert res.status == "invalid" and res.reason == "bad_state_root"
+    assert calls == []  # replays cost a lookup, no re-execution
+    assert ledger.rejected_blocks["bad_state_root"] == 101
+
+
+def test_the_invalid_memo_is_bounded() -> None:
+    ledger = Ledger(G, max_invalid_memo=4)
+    good = produce(Ledger(G), import_it=False)
+    bad = [forge(good, 1, state_root=bytes([i]) * 32) for i in range(10)]
+    for block in bad:
+        assert ledger.import_block(block, FAR).reason == "bad_state_root"
+    assert ledger.invalid_memo_size == 4
+
+
+def test_a_malleated_copy_does_not_poison_the_genuine_block() -> None:
+    """tx ids exclude signatures: a copy with a broken tx signature has the block's hash."""
+    producer = Ledger(G)
+    good = produce(producer, txs=[tx(G, 0, 0)], import_it=False)
+    t = good.transactions[0]
+    broken = Transaction(t.kind, t.chain_id, t.sender, t.nonce, t.payload, bytes(64))
+    copy = Block(good.header, (broken,))
+    assert copy.hash == good.hash
+    ledger = Ledger(G)
+    for _ in range(2):
+        assert ledger.import_block(copy, FAR).reason == "bad_tx"
+    assert ledger.import_block(good, FAR).status == "extended"
+
+
+def test_a_future_timestamp_is_not_remembered_as_invalid() -> None:
+    ledger = Ledger(G)
+    good = produce(Ledger(G), import_it=False)
+    early_now = good.header.timestamp_ms - G.max_future_drift_ms - 1
+    assert ledger.import_block(good, early_now).reason == "timestamp"
+    assert ledger.import_block(good, FAR).status == "extended"
+
+
+def test_checkpoints_keep_state_roots(long_chain: Ledger) -> None:
+    """Re-execution from a checkpoint gives the stored state roots (determinism)."""
+    ledger = replica(long_chain, state_cache_size=1)
+    for h in (1, 31, 32, 33, 100, 130, 199):
+        block = long_chain.canonical_block(h)
+        assert block is not None
+        state = ledger.state_at(block.hash)
+        assert state is not None and state.state_root() == block.header.state_root
