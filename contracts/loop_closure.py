@@ -266,8 +266,9 @@ def _transported(
 class LoopClosureContract:
     """Deterministic state of the loop-closure contract.
 
-    ``accounts`` are the robots known to the swarm (the genesis authorities); each starts with
-    ``params.initial_balance``. State changes only through ``propose``.
+        ``accounts`` are the robots known to the swarm (the genesis authorities); each starts with
+        ``params.initial_balance``. State changes only through ``propose`` (and the ledger's
+    ``penalise``).
     """
 
     def __init__(self, params: ContractParams, accounts: Iterable[int]) -> None:
@@ -434,6 +435,13 @@ class LoopClosureContract:
             pending_touched[index] = record
             self.triangles.extend(found)
         return found
+
+    def penalise(self, account: int, amount: int) -> None:
+        """Slash ``amount`` of ``account``'s balance (not below 0) and its reputation to 0: the
+        ledger's penalty for proven misbehaviour (equivocation). Unknown accounts: no-op."""
+        if account in self.balances:
+            self.balances[account] = max(0, self.balances[account] - amount)
+            self.reputation[account] = 0
 
     # -- snapshots and digests -----------------------------------------------------------------
 

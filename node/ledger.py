@@ -136,6 +136,9 @@ class Ledger:
         max_gap_age_blocks: int = 32,
         checkpoint_interval: int = 32,
         max_invalid_memo: int = 1024,
+        max_twins: int = 2,
+        max_equivocations: int = 256,
+        max_capped: int = 64,
     ) -> None:
         self.genesis = genesis
         self.state_cache_size = state_cache_size
@@ -150,6 +153,12 @@ class Ledger:
         """Canonical heights whose post-state is kept for good, so that the state of any
         canonical block is at most this many re-executions away."""
         self.max_invalid_memo = max_invalid_memo
+        self.max_twins = max_twins
+        """Blocks one signer may have in the tree on one parent: the first and, as evidence,
+        one twin. More are refused (``equivocation_cap``) and held (``max_capped``) in case a
+        block signed by someone else builds on them."""
+        self.max_equivocations = max_equivocations
+        self.max_capped = max_capped
         gblock = genesis_block(genesis)
         self._genesis_hash = gblock.hash
         self._genesis_state = LedgerState(genesis)
@@ -172,6 +181,12 @@ class Ledger:
         self._by_signer_height: dict[tuple[int, int], bytes] = {}
         self._equivocation_keys: set[tuple[int, int, bytes, bytes]] = set()
         self.equivocations: list[Equivocation] = []
+        """Equivocations seen, the first ``max_equivocations`` (``equivocations_dropped``)."""
+        self.equivocations_dropped = 0
+        self._twins: dict[tuple[int, bytes], int] = {}
+        """``(signer, parent hash)`` -> blocks of that signer on that parent in the tree."""
+        self._capped: OrderedDict[bytes, Block] = OrderedDict()
+        """Blocks refused by the twin cap, by hash (least recent first)."""
         self.rejected_blocks: dict[str, int] = {}
         self.rejected_txs: dict[str, int] = {}
         self._next_block_memo: tuple[tuple[bytes, int], int | None] | None = None
@@ -378,15 +393,28 @@ class Ledger:
         except InvalidBlock as exc:
             return self._invalid(block, exc)
         parent = self._nodes.get(block.header.parent_hash)
+        held: tuple[ImportResult, ...] = ()
+        if parent is None:
+            held = self._connect_capped(block.header.parent_hash, now_ms)
+            parent = self._nodes.get(block.header.parent_hash)
         if parent is None:
             return self._pool_orphan(block)
         result = self._connect(block, parent, now_ms)
         if not result.accepted:
             return result
-        connected = self._connect_orphans(h, now_ms)
+        connected = held + self._connect_orphans(h, now_ms)
         if connected:
             result = _with_connected(result, connected)
         return result
+
+    def _connect_capped(self, block_hash: bytes, now_ms: int) -> tuple[ImportResult, ...]:
+        """Connect a block refused by the twin cap because another block builds on it (an
+        honest node had it as its head: following it keeps the swarm on one chain)."""
+        held = self._capped.pop(block_hash, None)
+        if held is None or held.header.parent_hash not in self._nodes:
+            return ()
+        parent = self._nodes[held.header.parent_hash]
+        return (self._connect(held, parent, now_ms, over_cap=True),)
 
     def _invalid(self, block: Block, exc: InvalidBlock) -> ImportResult:
         """Count the refusal; remember it unless it may change (``_UNMEMOISED``)."""
@@ -435,13 +463,23 @@ class Ledger:
                     queue.append(bh)
         return tuple(results)
 
-    def _connect(self, block: Block, parent: BlockInfo, now_ms: int) -> ImportResult:
-        """Validate ``block`` against its (known) parent and insert it into the tree."""
+    def _connect(
+        self, block: Block, parent: BlockInfo, now_ms: int, over_cap: bool = False
+    ) -> ImportResult:
+        """Validate ``block`` against its (known) parent and insert it into the tree: the
+        header rules and the twin cap first, re-execution last."""
         g = self.genesis
         header = block.header
+        twin_key = (header.signer, header.parent_hash)
         try:
             recent = self._recent_signers(parent.hash, g.signer_limit - 1)
             consensus.check_header_against_parent(g, header, parent.block.header, recent, now_ms)
+            if not over_cap and self._twins.get(twin_key, 0) >= self.max_twins:
+                self._capped[block.hash] = block
+                self._capped.move_to_end(block.hash)
+                while len(self._capped) > self.max_capped:
+                    self._capped.popitem(last=False)
+                raise InvalidBlock("equivocation_cap", f"robot {header.signer} on this parent")
             state = self._execute(block, self._state_at(parent.hash), verify=True)
             if state.state_root() != header.state_root:
                 raise InvalidBlock("bad_state_root")
@@ -451,6 +489,7 @@ class Ledger:
         h = block.hash
         info = BlockInfo(block, parent.total_difficulty + header.difficulty)
         self._nodes[h] = info
+        self._twins[twin_key] = self._twins.get(twin_key, 0) + 1
         self._remember_state(h, state)
         self._note_equivocation(header)
 
@@ -503,6 +542,9 @@ class Ledger:
             a, b = sorted((first, header.hash))
             ekey = (header.height, header.signer, a, b)
             if ekey not in self._equivocation_keys:
+                if len(self.equivocations) >= self.max_equivocations:
+                    self.equivocations_dropped += 1
+                    return
                 self._equivocation_keys.add(ekey)
                 self.equivocations.append(Equivocation(header.height, header.signer, a, b))
 
@@ -659,9 +701,10 @@ class Ledger:
         return [self.import_block(b, now_ms) for b in blocks]
 
 
-_UNMEMOISED = frozenset({"timestamp", "bad_tx_root", "too_large"})
-"""Refusals not remembered: a future timestamp becomes valid as time passes, and a block
-whose transactions do not match its header's tx root says nothing about that header."""
+_UNMEMOISED = frozenset({"timestamp", "bad_tx_root", "too_large", "equivocation_cap"})
+"""Refusals not remembered: a future timestamp becomes valid as time passes, a block whose
+transactions do not match its header's tx root says nothing about that header, and a capped
+twin may be connected later (``_connect_capped``)."""
 
 
 def _memo_key(block: Block) -> bytes:

@@ -32,6 +32,8 @@ class TxKind(IntEnum):
     """Transaction types; new kinds get new numbers (keyframe commitments, votes, ...)."""
 
     PROPOSE_LOOP_CLOSURE = 1
+    EQUIVOCATION_EVIDENCE = 3
+    """Two headers one signer signed on one parent (``node.evidence``)."""
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,8 @@ def verify_transaction(genesis: Genesis, tx: Transaction) -> None:
     """Stateless checks; raise ``InvalidTransaction`` with a reason code.
 
     Checks, in order: chain id, size, sender is an authority, signature, payload decodes (and
-    validates), proposal sender equals tx sender. Nonces are checked against state elsewhere.
+    validates), proposal sender equals tx sender (a proposal) or the evidence holds
+    (``node.evidence.check_evidence``). Nonces are checked against state elsewhere.
     """
     if tx.chain_id != genesis.genesis_hash:
         raise InvalidTransaction("wrong_chain")
@@ -152,5 +155,9 @@ def verify_transaction(genesis: Genesis, tx: Transaction) -> None:
             raise InvalidTransaction("bad_payload", str(exc)) from exc
         if proposal.sender != tx.sender:
             raise InvalidTransaction("sender_mismatch")
+    elif tx.kind == TxKind.EQUIVOCATION_EVIDENCE:
+        from node.evidence import evidence_of  # node.evidence needs node.block, which needs us
+
+        evidence_of(genesis, tx)
     else:  # pragma: no cover - no other kind exists yet
         raise InvalidTransaction("unknown_kind")

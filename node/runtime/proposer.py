@@ -22,11 +22,12 @@ import numpy as np
 
 from contracts import LoopClosureProposal
 from node.attacks import AttackContext, BlockPlan, Injection
+from node.evidence import EquivocationEvidence, make_evidence_tx
 from node.messages import LoopClosureMeasurement
 from node.runtime.chain import ChainGossip
 from node.runtime.context import NodeContext
 from node.runtime.ports import NodeStore
-from node.transaction import Transaction, make_proposal_tx
+from node.transaction import Transaction, TxKind, make_proposal_tx
 
 BACKLOG_VERDICTS = ("nonce_too_far", "sender_quota", "mempool_full")
 """Mempool verdicts on our own transactions that mean "not yet": they wait in the backlog."""
@@ -98,6 +99,8 @@ class Proposer:
         self.rng = np.random.default_rng([config.seed, config.robot])
         self.attack_memory: dict[str, Any] = {}  # the attack's scratch state (node.attacks)
         self.nonce = ctx.ledger.state.next_nonce(ctx.robot)
+        self._reported = 0
+        """Entries of ``ledger.equivocations`` already considered for evidence."""
         for tx in (*ctx.ledger.mempool_transactions(), *backlog.pending):
             if tx.sender == ctx.robot:
                 self.nonce = max(self.nonce, tx.nonce + 1)
@@ -124,12 +127,43 @@ class Proposer:
             self._inject(attack.after_transaction(tx, self.attack_context()))
 
     def _submit(self, proposal: LoopClosureProposal) -> Transaction | None:
-        """Sign ``proposal`` with the next nonce, admit it and gossip it (not persisted); it
+        """Sign ``proposal`` with the next nonce and ``_submit_tx`` it."""
+        ctx = self._ctx
+        self._backlog.drain()
+        return self._submit_tx(
+            make_proposal_tx(ctx.genesis, ctx.seed, ctx.robot, self.nonce, proposal)
+        )
+
+    def report_equivocations(self) -> None:
+        """Put on chain, once, the evidence of each equivocation our ledger saw: two blocks one
+        signer signed on one parent (``node.evidence``), unless the chain or our mempool
+        already holds a proof of that ``(signer, height)``."""
+        ctx = self._ctx
+        ledger = ctx.ledger
+        seen = ledger.equivocations
+        while self._reported < len(seen):
+            e = seen[self._reported]
+            self._reported += 1
+            a, b = ledger.block(e.hash_a), ledger.block(e.hash_b)
+            if a is None or b is None or a.header.parent_hash != b.header.parent_hash:
+                continue
+            key = (e.signer, e.height)
+            if e.signer == ctx.robot or key in ledger.state.equivocators:
+                continue
+            if key in _evidence_in(ledger.mempool_transactions()):
+                continue
+            evidence = EquivocationEvidence.of(a.header, b.header)
+            self._backlog.drain()
+            tx = make_evidence_tx(ctx.genesis, ctx.seed, ctx.robot, self.nonce, evidence)
+            if self._submit_tx(tx) is not None:
+                ctx.counters["evidence_reported"] += 1
+                self._backlog.save_mempool()
+
+    def _submit_tx(self, tx: Transaction) -> Transaction | None:
+        """Admit our ``tx`` (signed with ``self.nonce``) and gossip it (not persisted); it
         waits in the backlog behind earlier own transactions or while the mempool refuses it
         as "not yet" (``BACKLOG_VERDICTS``)."""
         ctx, backlog = self._ctx, self._backlog
-        backlog.drain()
-        tx = make_proposal_tx(ctx.genesis, ctx.seed, ctx.robot, self.nonce, proposal)
         if backlog.pending or (verdict := ctx.ledger.add_transaction(tx)) in BACKLOG_VERDICTS:
             if len(backlog.pending) >= MAX_BACKLOG:
                 ctx.drop("own_tx:backlog_full")
@@ -194,3 +228,13 @@ class Proposer:
             self._backlog.save_mempool()
         for topic, payload in injection.payloads:
             self._ctx.publish(topic, payload)
+
+
+def _evidence_in(txs: tuple[Transaction, ...]) -> set[tuple[int, int]]:
+    """``(signer, height)`` of the equivocation evidence among ``txs``."""
+    out = set()
+    for tx in txs:
+        if tx.kind == TxKind.EQUIVOCATION_EVIDENCE:
+            evidence = EquivocationEvidence.decode(tx.payload)  # admitted: it decodes
+            out.add((evidence.signer, evidence.height))
+    return out

@@ -23,9 +23,9 @@ range in the field; the robot id in a gossip key is the publishing robot), and a
 of a ``delay`` fault (``Proximity``, ``node.ingress``). Replies tagged ``sync:<peer>`` go to
 ``ChainGossip``, ``keyframes:log`` to ``OwnOdometry``.
 
-Scheduling (``_tick``, on every ``ClockTick``): the own-transaction backlog retried, block
-production, then what ``Schedule`` says is due: own chunks signed, a head announcement, a
-status, the map optimised and published.
+Scheduling (``_tick``, on every ``ClockTick``): the own-transaction backlog retried, evidence
+of the equivocations seen put on chain, block production, then what ``Schedule`` says is due:
+own chunks signed, a head announcement, a status, the map optimised and published.
 """
 
 from __future__ import annotations
@@ -382,6 +382,7 @@ class NodeRuntime:
         if ctx.finished:
             return
         self.backlog.retry()
+        self.proposer.report_equivocations()
         self.proposer.produce_block()
         due = self._schedule.due(ctx.now)
         if due.sign_chunks:

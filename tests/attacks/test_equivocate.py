@@ -16,7 +16,7 @@ def test_equivocation_is_detected_one_block_kept_and_evidence_recorded() -> None
     swarm = Swarm(4, {EQUIVOCATOR: "equivocate"})
     for i, (tail, head) in enumerate(((0, 1), (1, 2), (2, 0), (3, 0), (0, 2), (2, 3))):
         swarm.world.around((0.0, 0.0), range(4), keyframe=10 + i)
-        swarm.advance(10.0)
+        swarm.advance(7.5)  # a schedule where an empty twin wins twice (hash tie-break)
         swarm.measure("plaza", (tail, 10 + i), (head, 10 + i))
     swarm.advance(60.0)
     twins = swarm.nodes[EQUIVOCATOR].counters["attack:equivocations"]
@@ -61,3 +61,20 @@ def test_the_evidence_survives_a_restart(tmp_path: Path) -> None:
         rebuilt = store.load_ledger()
     assert rebuilt.equivocations == ledger.equivocations != []
     assert rebuilt.head.hash == ledger.head.hash
+
+
+def test_the_evidence_goes_on_chain_and_the_equivocator_pays() -> None:
+    """Issue 12: equivocations were recorded locally and cost the equivocator nothing."""
+    swarm = Swarm(4, {EQUIVOCATOR: "equivocate"})
+    swarm.advance(60.0)
+    for node in swarm.honest.values():
+        state = node.ledger.state
+        proven = {signer for signer, _ in state.equivocators}
+        assert proven == {EQUIVOCATOR}
+        assert state.contract.balances[EQUIVOCATOR] < state.contract.balances[0]
+        assert state.contract.reputation[EQUIVOCATOR] == 0
+    roots = {node.ledger.state.state_root() for node in swarm.honest.values()}
+    heads = swarm.honest_heads()
+    assert len(heads) == 1 and len(roots) == 1
+    reported = sum(n.counters["evidence_reported"] for n in swarm.honest.values())
+    assert reported >= len(swarm.observer().ledger.state.equivocators)
