@@ -188,12 +188,13 @@ def bench_inprocess(duration: float = 2400.0, robots: int = 8) -> dict[str, Any]
     """One in-process run of ``robots`` (the thesis arena tiled), a quarter of them Byzantine
     (constant:9), secured: wall and CPU seconds, real-time factor, CPU per robot-second and the
     out-of-range deliveries the nodes dropped."""
-    from bftslam.inprocess import SwarmSpec, run_in_process
+    from bftslam.inprocess import run_in_process
+    from bftslam.run_config import RunConfig
     from simulator.scenario import default_scenario
     from simulator.tiling import tiled_scenario
 
     byzantine = tuple(range(robots - robots // 4, robots))
-    spec = SwarmSpec(
+    spec = RunConfig(
         scenario=tiled_scenario(default_scenario(), robots),
         byzantine=byzantine,
         attack="constant:9",

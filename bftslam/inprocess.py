@@ -5,15 +5,15 @@ Each simulator step's messages are published on the bus, then every delivery the
 gossip, sync queries and replies) runs to completion before the next step. With the same seed
 the run is bit-reproducible.
 
-Faults (``SwarmSpec.faults``, ``simulator.faults``) apply at the first step at or after their
-time: ``kill`` closes the node's bus endpoint and its store and drops its runtime (nothing it
-had not persisted survives, like SIGKILL); ``restart`` builds a new ``NodeRuntime`` from the
-node's SQLite store and announces it; ``partition`` cuts links across groups both in the
-simulator's proximity graph and on the bus; ``drop`` loses a seeded share of node-to-node
-deliveries; ``delay`` holds them for ``delay_s`` simulated seconds. Heads and validated loop
-closures are sampled after every step and the blocks published are collected, for the
-``faults`` report (``bftslam.evaluation.faults``, plus ``bus``: deliveries the faults dropped and
-those still held at the end).
+Faults (``RunConfig.faults``, ``simulator.faults``; ``_Faults`` drives a ``FaultCursor``) apply
+at the first step at or after their time: ``kill`` closes the node's bus endpoint and its store
+and drops its runtime (nothing it had not persisted survives, like SIGKILL); ``restart`` builds
+a new ``NodeRuntime`` from the node's SQLite store and announces it; ``partition`` cuts links
+across groups both in the simulator's proximity graph and on the bus; ``drop`` loses a seeded
+share of node-to-node deliveries; ``delay`` holds them for ``delay_s`` simulated seconds. Heads
+and validated loop closures are sampled after every step and the blocks published are
+collected, for the ``faults`` report (``bftslam.evaluation.faults``, plus ``bus``: deliveries
+the faults dropped and those still held at the end).
 """
 
 from __future__ import annotations
@@ -24,26 +24,26 @@ import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 from bftslam.evaluation.faults import FaultTimeline
-from contracts import ContractParams, Status
+from bftslam.run_config import RunConfig
+from contracts import Status
 from node import crypto
-from node.attacks import parse_attack
 from node.block import Block
 from node.errors import DecodeError
-from node.genesis import Genesis, make_dev_genesis
+from node.genesis import Genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
 from node.messages import encode_message
-from node.runtime import Action, Mode, NodeConfig, NodeRuntime, Publish, Request
+from node.runtime import Action, NodeRuntime, Publish, Request
 from node.store import BlockStore
 from node.transport.base import Transport
 from node.transport.memory import MemoryBus, MemoryTransport
-from simulator.faults import FaultEvent, FaultSchedule, FaultState
+from simulator.faults import FaultCursor, FaultEvent, FaultSchedule
 from simulator.keyframe_log import serve_keyframe_log
 from simulator.publishing import key_for
 from simulator.scenario import Scenario
@@ -51,58 +51,6 @@ from simulator.simulation import Simulation
 
 Tap = Callable[[str, bytes, float], None]
 """``(key, payload, simulated time)`` of every publication on the bus."""
-
-
-@dataclass(frozen=True)
-class SwarmSpec:
-    """What to run: the scenario plus the node flags of the whole swarm."""
-
-    scenario: Scenario
-    byzantine: tuple[int, ...] = ()
-    attack: str | None = None
-    mode: Mode = "secured"
-    seed: int = 1
-    duration_s: float | None = None
-    swarm: str = "sim"
-    signer_limit: int | None = None
-    proximity_filter: bool = True
-    node_overrides: dict[str, Any] = field(default_factory=dict)
-    contract: ContractParams | None = None
-    """Contract parameters of the genesis (default: ``ContractParams()``)."""
-    faults: FaultSchedule | None = None
-    """Faults to inject (see the module docstring)."""
-    reuse_simulation: bool = False
-    """Replay a memoised stream of the simulator's messages for ``(scenario, seed, duration,
-    swarm)`` instead of stepping a new ``Simulation`` (runs without faults only). The world
-    never depends on the nodes, so the stream, and therefore the run, is bit-identical; an
-    experiment's runs of one seed share one simulation of the world."""
-    data_dir: Path | None = None
-    """Every node keeps a SQLite ``BlockStore`` at ``data_dir/node<i>/ledger.sqlite`` (a node
-    resumes from a store already there); without it only the robots a fault kills keep one, in a
-    temporary directory removed at the end."""
-
-    def genesis(self) -> Genesis:
-        """Dev genesis for ``scenario.n_robots`` robots (deterministic dev keys)."""
-        extra: dict[str, Any] = {}
-        if self.signer_limit is not None:
-            extra["signer_limit"] = self.signer_limit
-        if self.contract is not None:
-            extra["contract_params"] = self.contract
-        return make_dev_genesis(self.scenario.n_robots, swarm=self.swarm, **extra)
-
-    def node_config(self, robot: int) -> NodeConfig:
-        """Flags of node ``robot``."""
-        attack = (
-            parse_attack(self.attack, group=self.byzantine) if robot in self.byzantine else None
-        )
-        return NodeConfig(
-            robot=robot,
-            mode=self.mode,
-            attack=attack,
-            seed=self.seed,
-            proximity_filter=self.proximity_filter,
-            **self.node_overrides,
-        )
 
 
 def flush(runtime: NodeRuntime, transport: Transport) -> None:
@@ -179,7 +127,7 @@ class _Swarm:
 
     def __init__(
         self,
-        spec: SwarmSpec,
+        spec: RunConfig,
         genesis: Genesis,
         bus: MemoryBus,
         data_dir: Path | None,
@@ -245,8 +193,7 @@ class _Faults:
         self, schedule: FaultSchedule, swarm: _Swarm, keys: Keys, seed: int, honest: set[int]
     ) -> None:
         self.schedule, self.swarm, self.honest = schedule, swarm, honest
-        self.state = FaultState()
-        self._next = 0
+        self.cursor = FaultCursor(schedule)
         self._rng = random.Random(f"bftslam-faults-{seed}")
         self.timeline = FaultTimeline(lag_blocks=0)
         self._last_head: dict[int, bytes] = {}
@@ -257,7 +204,7 @@ class _Faults:
         swarm.bus.endpoint().subscribe(keys.all_robots("block"), self._on_block)
 
     def _link(self, source: int, dest: int, key: str) -> float | None:
-        state = self.state
+        state = self.cursor.state
         if state.groups and not state.linked(source, dest):
             return None
         if state.drop and self._rng.random() < state.drop:
@@ -282,10 +229,8 @@ class _Faults:
 
     def apply_due(self, t: float) -> None:
         """Apply the events due by simulated time ``t``."""
-        events = self.schedule.events
-        while self._next < len(events) and events[self._next].t <= t + 1e-9:
-            self._apply(events[self._next], t)
-            self._next += 1
+        for event in self.cursor.advance(t):
+            self._apply(event, t)
 
     def _apply(self, event: FaultEvent, t: float) -> None:
         done: dict[str, Any] = {**event.describe(), "t": t, "planned_t": event.t}
@@ -298,7 +243,6 @@ class _Faults:
             done["persisted_blocks_lost"] = {str(r): self.swarm.restart(r) for r in event.robots}
             for r in event.robots:
                 self._last_head.pop(r, None)
-        self.state = self.state.apply(event)
         self.timeline.inject(done)
         self._wall_applied.append((t, event.action, time.perf_counter()))
         if event.action == "restart":
@@ -374,18 +318,30 @@ def _simulation_stream(
 
 
 def run_in_process(
-    spec: SwarmSpec,
+    spec: RunConfig,
     tap: Tap | None = None,
     progress: Callable[[float], None] | None = None,
+    *,
+    reuse_simulation: bool = False,
+    data_dir: Path | None = None,
 ) -> InProcessResult:
-    """Run ``spec`` to its duration; ``tap`` sees every publication (for recording)."""
+    """Run ``spec`` to its duration; ``tap`` sees every publication (for recording).
+
+    ``reuse_simulation``: replay a memoised stream of the simulator's messages for ``(scenario,
+    seed, duration, swarm)`` instead of stepping a new ``Simulation`` (runs without faults
+    only). The world never depends on the nodes, so the stream, and therefore the run, is
+    bit-identical; an experiment's runs of one seed share one simulation of the world.
+
+    ``data_dir``: every node keeps a SQLite ``BlockStore`` at ``data_dir/node<i>/ledger.sqlite``
+    (a node resumes from a store already there); without it only the robots a fault kills keep
+    one, in a temporary directory removed at the end."""
     start = time.perf_counter()
     genesis = spec.genesis()
     keys = Keys(genesis.swarm)
     bus = MemoryBus()
     schedule = spec.faults.check(spec.scenario.n_robots) if spec.faults else None
     with ExitStack() as stack:
-        data_dir, stored = spec.data_dir, None
+        stored = None
         if data_dir is None and schedule is not None and schedule.killed():
             temp = stack.enter_context(tempfile.TemporaryDirectory(prefix="bftslam-faults-"))
             data_dir, stored = Path(temp), schedule.killed()
@@ -393,13 +349,13 @@ def run_in_process(
         stack.callback(swarm.close)
         honest = set(genesis.authority_ids) - set(spec.byzantine)
         faults = _Faults(schedule, swarm, keys, spec.seed, honest) if schedule else None
-        duration = spec.duration_s if spec.duration_s is not None else spec.scenario.duration_s
+        duration = spec.duration
         clock = [0.0]
         publisher = bus.endpoint()
         if tap is not None:
             publisher.subscribe(keys.everything, lambda k, p: tap(k, p, clock[0]))
         steps: Iterable[Step]
-        if spec.reuse_simulation and schedule is None:
+        if reuse_simulation and schedule is None:
             sim, steps = _simulation_stream(spec.scenario, spec.seed, duration, genesis.swarm)
         else:
             sim = Simulation(spec.scenario, seed=spec.seed, faults=schedule)

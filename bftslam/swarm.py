@@ -8,6 +8,10 @@ one that dies before its time is reported and stops the run with a non-zero exit
 final map and status they are stopped, then the recorder and the router; the recording is
 evaluated and the headline printed.
 
+The flags (``SwarmOptions``) describe the run as a ``RunConfig`` (``SwarmOptions.run_config``),
+which yields the genesis and each node's command line (``RunConfig.node_args``): the same
+``NodeConfig`` an in-process run of that config gives each node.
+
 Faults (``--faults FILE`` or the scenario's ``[[fault]]``): see ``bftslam.swarm_faults``. A
 scheduled kill is an expected exit; a node still down at the end is not waited for; the run
 metadata lists the schedule and, before the finish, what was injected.
@@ -29,14 +33,16 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from bftslam.errors import SwarmError, SwarmOptionsError
+from bftslam.run_config import RunConfig
 from bftslam.swarm_faults import FaultRunner, load_fault_schedule
 from node import crypto
-from node.attacks import AttackError, parse_attack, with_group
-from node.genesis import load_genesis, make_dev_genesis, save_genesis
+from node.attacks import AttackError
+from node.errors import NodeError
+from node.genesis import save_genesis
 from node.keys import Keys
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 from simulator.errors import ScenarioError
-from simulator.scenario import load_scenario
+from simulator.scenario import Scenario, load_scenario
 from simulator.tiling import laid_out
 
 console = Console(stderr=True)
@@ -87,6 +93,28 @@ class SwarmOptions:
     def byzantine_ids(self) -> tuple[int, ...]:
         """The last ``byzantine`` robot ids (thesis convention)."""
         return tuple(range(self.robots - self.byzantine, self.robots))
+
+    def run_config(self, scenario: Scenario | None = None) -> RunConfig:
+        """The run these flags describe (``scenario``: the laid-out scenario, when already
+        loaded, ``laid_out_scenario``); ``SwarmOptionsError`` for a scenario or fault file that
+        cannot be used."""
+        if scenario is None:
+            scenario, _ = laid_out_scenario(self)
+        return RunConfig(
+            scenario=scenario,
+            byzantine=self.byzantine_ids(),
+            attack=self.attack,
+            mode=self.mode,  # type: ignore[arg-type]
+            seed=self.seed,
+            duration_s=self.duration,
+            swarm=self.swarm,
+            signer_limit=self.signer_limit,
+            proximity_filter=not self.no_proximity_filter,
+            node_overrides={"pgo_interval_s": self.pgo_interval_s()},
+            faults=load_fault_schedule(
+                self.faults, self.scenario, self.robots, not self.no_proximity_filter
+            ),
+        )
 
     def run_metadata(self, wall_start: float) -> dict[str, Any]:
         """The ``run`` message the recorder, dashboard and ``evaluate`` read."""
@@ -293,38 +321,48 @@ def _open_client(endpoint: str, timeout_s: float, supervisor: Supervisor) -> Zen
             time.sleep(0.1)
 
 
-def prepare(opts: SwarmOptions) -> tuple[Path, Path]:
-    """Write the genesis and dev keys into the output folder; return their paths."""
-    out = opts.out
+def prepare(out: Path, config: RunConfig) -> tuple[Path, Path]:
+    """Write the genesis and dev keys of ``config`` into ``out``; return their paths."""
     try:
         (out / "keys").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SwarmOptionsError(f"{out}: cannot create output directory: {exc.strerror}") from exc
-    extra: dict[str, Any] = {}
-    if opts.signer_limit is not None:
-        extra["signer_limit"] = opts.signer_limit
-    genesis = make_dev_genesis(opts.robots, swarm=opts.swarm, **extra)
     genesis_path = out / "genesis.json"
-    save_genesis(genesis_path, genesis)
-    for robot in range(opts.robots):
+    save_genesis(genesis_path, config.genesis())
+    for robot in range(config.robots):
         key = crypto.make_key_file(robot, crypto.dev_key(robot), insecure_dev_key=True)
         crypto.save_key_file(out / "keys" / f"robot{robot}.json", key)
     return genesis_path, out / "keys"
 
 
-def _check_scenario(opts: SwarmOptions) -> str:
+def laid_out_scenario(opts: SwarmOptions) -> tuple[Scenario, str]:
     """Load and lay out the scenario as the simulator will (before any process starts); return
-    the layout line (``simulator.tiling.laid_out``); ``SwarmOptionsError``."""
+    it and the layout line (``simulator.tiling.laid_out``); ``SwarmOptionsError``."""
     try:
         scenario = load_scenario(opts.scenario)
     except ScenarioError as exc:
         raise SwarmOptionsError(str(exc)) from exc
     try:
         scenario, layout = laid_out(scenario, opts.robots, opts.layout)
-        scenario.with_overrides(duration_s=opts.duration)
+        scenario = scenario.with_overrides(duration_s=opts.duration)
     except ScenarioError as exc:
         raise SwarmOptionsError(f"{opts.scenario} with --robots {opts.robots}: {exc}") from exc
-    return layout
+    return scenario, layout
+
+
+def node_argvs(config: RunConfig, out: Path, genesis: Path, keys: Path) -> dict[int, list[str]]:
+    """Every node's ``bftslam node`` argv (without the Zenoh flags); ``SwarmOptionsError``."""
+    try:
+        return {
+            robot: config.node_args(
+                robot, genesis, keys / f"robot{robot}.json", out / f"node{robot}"
+            ).to_argv()
+            for robot in range(config.robots)
+        }
+    except AttackError as exc:
+        raise SwarmOptionsError(f"--attack: {exc}") from exc
+    except (NodeError, ValueError) as exc:
+        raise SwarmOptionsError(str(exc)) from exc
 
 
 def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
@@ -337,19 +375,15 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         raise SwarmOptionsError("--speed and --duration must be positive")
     if opts.seed < 0:
         raise SwarmOptionsError("--seed must be >= 0")
-    try:
-        parse_attack(with_group(opts.attack, opts.byzantine_ids()))
-    except AttackError as exc:
-        raise SwarmOptionsError(f"--attack: {exc}") from exc
-    layout = _check_scenario(opts)
-    schedule = load_fault_schedule(
-        opts.faults, opts.scenario, opts.robots, not opts.no_proximity_filter
-    )
+    scenario, layout = laid_out_scenario(opts)
+    config = opts.run_config(scenario)
+    schedule = config.faults
+    node_argvs(config, opts.out, Path("genesis.json"), Path("keys"))  # flags check, nothing run
     if opts.dashboard_port is not None and not port_free(opts.dashboard_port):
         raise SwarmOptionsError(
             f"port {opts.dashboard_port} is in use: pick another with --port or use --no-dashboard"
         )
-    genesis_path, keys_dir = prepare(opts)
+    genesis_path, keys_dir = prepare(opts.out, config)
     keys = Keys(opts.swarm)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     supervisor = Supervisor(opts.out / "logs")
@@ -357,14 +391,18 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
     wall_start = time.time()
     interrupted = False
     transport: ZenohTransport | None = None
-    node_argvs: dict[int, list[str]] = {}
+    client = ["--zenoh-mode", "client", "--connect", endpoint]
+    argvs = {
+        robot: [*argv, *client]
+        for robot, argv in node_argvs(config, opts.out, genesis_path, keys_dir).items()
+    }
     faults = (
         FaultRunner(
             schedule,
             supervisor,
-            node_argvs.__getitem__,
+            argvs.__getitem__,
             lambda robot: opts.out / f"node{robot}",
-            load_genesis(genesis_path),
+            config.genesis(),
         )
         if schedule is not None
         else None
@@ -401,33 +439,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                     str(opts.dashboard_port),
                 ],
             )
-        for robot in range(opts.robots):
-            argv = [
-                "node",
-                "--id",
-                str(robot),
-                "--genesis",
-                str(genesis_path),
-                "--key",
-                str(keys_dir / f"robot{robot}.json"),
-                "--data",
-                str(opts.out / f"node{robot}"),
-                "--mode",
-                opts.mode,
-                "--seed",
-                str(opts.seed),
-                "--pgo-interval",
-                str(opts.pgo_interval_s()),
-                "--zenoh-mode",
-                "client",
-                "--connect",
-                endpoint,
-            ]
-            if robot in byzantine:
-                argv += ["--attack", with_group(opts.attack, byzantine)]
-            if opts.no_proximity_filter:
-                argv.append("--no-proximity-filter")
-            node_argvs[robot] = argv
+        for robot, argv in argvs.items():
             supervisor.start(f"node{robot}", argv)
         console.print(
             f"[bold]bftslam swarm[/]: {opts.robots} robots ({len(byzantine)} Byzantine "

@@ -21,7 +21,7 @@ from node.errors import StoreError
 from node.genesis import Genesis
 from node.store import BlockStore
 from simulator.errors import ScenarioError
-from simulator.faults import FaultEvent, FaultSchedule, load_faults
+from simulator.faults import FaultCursor, FaultSchedule, load_faults
 
 
 class Processes(Protocol):
@@ -57,8 +57,9 @@ def load_fault_schedule(
 
 
 class FaultRunner:
-    """Carries out the kills and restarts of ``schedule`` and records every event as injected
-    (partitions, drops, delays and heals are done by the simulator, exactly at their time)."""
+    """The process swarm's driver of a ``FaultCursor``: carries out the kills and restarts of
+    ``schedule`` and records every event as injected (partitions, drops, delays and heals are
+    done by the simulator, exactly at their time)."""
 
     def __init__(
         self,
@@ -68,18 +69,16 @@ class FaultRunner:
         data_dir: Callable[[int], Path],
         genesis: Genesis,
     ) -> None:
-        self.pending: list[FaultEvent] = list(schedule.events)
+        self.cursor = FaultCursor(schedule)
         self.processes, self.node_argv, self.data_dir = processes, node_argv, data_dir
         self.genesis = genesis
         self.injected: list[dict[str, Any]] = []
-        self.down: set[int] = set()
         self._persisted: dict[int, set[bytes]] = {}
         self._checks: list[tuple[int, float, set[bytes]]] = []
 
     def step(self, sim_t: float, wall_s: float) -> None:
         """Carry out every event due by the simulator's time ``sim_t`` (``wall_s`` since start)."""
-        while self.pending and self.pending[0].t <= sim_t:
-            event = self.pending.pop(0)
+        for event in self.cursor.advance(sim_t):
             launcher = event.action in ("kill", "restart")
             done: dict[str, Any] = {
                 **event.describe(),
@@ -90,22 +89,25 @@ class FaultRunner:
             if event.action == "kill":
                 for r in event.robots:
                     self.processes.kill(f"node{r}")
-                    self.down.add(r)
                     self._persisted[r] = self._stored(r)
                 done["persisted_blocks"] = {str(r): len(self._persisted[r]) for r in event.robots}
             elif event.action == "restart":
                 for r in event.robots:
                     self.processes.start(f"node{r}", self.node_argv(r), append=True)
-                    self.down.discard(r)
                     self._checks.append((r, sim_t, self._persisted.get(r, set())))
                 done["persisted_blocks"] = {
                     str(r): len(self._persisted.get(r, ())) for r in event.robots
                 }
             self.injected.append(done)
 
+    @property
+    def down(self) -> frozenset[int]:
+        """Robots killed and not restarted so far."""
+        return self.cursor.state.down
+
     def sleep_s(self, sim_t: float, speed: float) -> float:
         """Wall seconds to sleep before looking again: short when a kill or restart is near."""
-        due = [e.t for e in self.pending if e.action in ("kill", "restart")]
+        due = [e.t for e in self.cursor.pending if e.action in ("kill", "restart")]
         if not due:
             return 0.25
         return min(0.25, max(0.02, (min(due) - sim_t) / speed))

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from bftslam.errors import CliError, RunFailure, SwarmError, SwarmOptionsError
-from bftslam.swarm import Child, Supervisor, SwarmOptions, SwarmWatcher, prepare
+from bftslam.swarm import Child, Supervisor, SwarmOptions, SwarmWatcher, node_argvs, prepare
 from node.keys import Keys
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 
@@ -228,7 +228,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         out=Path(args.out),
         scenario=args.scenario,
     )
-    genesis_path, keys_dir = prepare(opts)
+    config = opts.run_config()
+    genesis_path, keys_dir = prepare(opts.out, config)
+    argvs = node_argvs(config, opts.out, genesis_path, keys_dir)
     prefix = args.prefix or f"bft{os.getpid() % 10000}"
     topo = Topology(prefix, args.groups, args.robots, free_host_subnet())
     supervisor = NamespaceSupervisor(opts.out / "logs")
@@ -249,19 +251,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             supervisor.start_in(None, "dashboard", [*dash, *zenoh_flags(host_ep)])
         for robot in range(opts.robots):
             k = topo.group_of(robot)
-            argv = [
-                "node",
-                f"--id={robot}",
-                f"--genesis={genesis_path}",
-                f"--key={keys_dir / f'robot{robot}.json'}",
-                f"--data={opts.out / f'node{robot}'}",
-                f"--mode={opts.mode}",
-                f"--seed={opts.seed}",
-                f"--pgo-interval={opts.pgo_interval_s()}",
-                *zenoh_flags(topo.router_for_group(k)),
-            ]
-            if robot in opts.byzantine_ids():
-                argv.append(f"--attack={opts.attack}")
+            argv = [*argvs[robot], *zenoh_flags(topo.router_for_group(k))]
             supervisor.start_in(topo.group(k), f"node{robot}", argv)
         wait("every node's status", lambda: len(watcher.seen()) == opts.robots, 90, supervisor)
         simulate(opts, transport, watcher, supervisor, host_ep)

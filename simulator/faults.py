@@ -25,13 +25,18 @@ Actions and their keys:
 - ``heal``: ends the partition, the drop and the delay (killed nodes stay down until restarted).
 
 Events at the same time apply in file order. ``FaultSchedule.state_at(t)`` folds every event with
-``event.t <= t`` into a ``FaultState``. Every problem raises ``FaultError`` (a ``ScenarioError``)
-with one line naming the file, the fault's index and the key.
+``event.t <= t`` into a ``FaultState``; ``FaultCursor`` is the one interpreter that walks a
+schedule forward as a run's clock advances (the simulator, the in-process swarm's
+``bftslam.inprocess._Faults`` and the process swarm's ``bftslam.swarm_faults.FaultRunner`` each
+drive one and only carry out what its events mean for them). Every problem raises
+``FaultError`` (a ``ScenarioError``) with one line naming the file, the fault's index and the
+key.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -51,6 +56,9 @@ _KEYS: dict[str, frozenset[str]] = {
 }
 MAX_EVENTS = 10_000
 MAX_ROBOT = 0xFFFF
+DUE_SLACK_S = 1e-9
+"""An event at ``t`` is due at any clock reading ``>= t - DUE_SLACK_S`` (simulated steps add
+``dt`` in floating point, so step ``k`` may read a hair below ``k * dt``)."""
 
 
 class FaultError(ScenarioError):
@@ -225,6 +233,37 @@ class FaultSchedule:
     def describe(self) -> list[dict[str, Any]]:
         """The schedule as JSON (one object per event)."""
         return [e.describe() for e in self.events]
+
+
+class FaultCursor:
+    """A schedule walked forward in time: ``advance(t)`` yields each event due by ``t`` that was
+    not yet yielded, in order, and folds it into ``state`` once the consumer has carried it out
+    (so the consumer sees the state from before the event while it acts on it)."""
+
+    def __init__(self, schedule: FaultSchedule) -> None:
+        self.schedule = schedule
+        self.state = FaultState()
+        self._next = 0
+
+    def advance(self, t: float) -> Iterator[FaultEvent]:
+        """The events with ``event.t <= t`` (``DUE_SLACK_S``) not yet yielded."""
+        events = self.schedule.events
+        while self._next < len(events) and events[self._next].t <= t + DUE_SLACK_S:
+            event = events[self._next]
+            yield event
+            self.state = self.state.apply(event)
+            self._next += 1
+
+    def catch_up(self, t: float) -> FaultState:
+        """Fold every event due by ``t`` into ``state`` without acting on them; the state."""
+        for _ in self.advance(t):
+            pass
+        return self.state
+
+    @property
+    def pending(self) -> tuple[FaultEvent, ...]:
+        """The events not yet yielded, in order."""
+        return self.schedule.events[self._next :]
 
 
 # -- TOML ------------------------------------------------------------------------------------

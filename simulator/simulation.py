@@ -41,7 +41,7 @@ from node.messages import (
     ProximityGraph,
     RobotStates,
 )
-from simulator.faults import FaultSchedule, FaultState
+from simulator.faults import FaultCursor, FaultSchedule, FaultState
 from simulator.frontend import FrontEnd, in_range_pairs
 from simulator.scenario import Scenario, default_scenario
 from simulator.world import World
@@ -93,8 +93,7 @@ class Simulation:
         self._last_proximity_step = 0
         self._started = False
         self.faults = faults.check(n) if faults is not None else FaultSchedule()
-        self.fault_state = FaultState()
-        self._next_fault = 0
+        self._fault_cursor = FaultCursor(self.faults)
         self._link_faults = link_faults
         self._last_delay_s = 0.0
         self._loss_rng = np.random.Generator(np.random.PCG64(root.spawn(1)[0]))
@@ -189,13 +188,14 @@ class Simulation:
                 )
             )
 
+    @property
+    def fault_state(self) -> FaultState:
+        """The faults in force at the last step."""
+        return self._fault_cursor.state
+
     def _faulted(self, pairs: list[tuple[int, int]], t: float, k: int) -> list[tuple[int, int]]:
         """``pairs`` without the links the faults in force at ``t`` cut (updates the state)."""
-        events = self.faults.events
-        while self._next_fault < len(events) and events[self._next_fault].t <= t + 1e-9:
-            self.fault_state = self.fault_state.apply(events[self._next_fault])
-            self._next_fault += 1
-        state = self.fault_state
+        state = self._fault_cursor.catch_up(t)
         if state.groups:
             pairs = [(i, j) for i, j in pairs if state.linked(i, j)]
         if self._link_faults and self._proximity_every and k % self._proximity_every == 0:

@@ -128,7 +128,7 @@ def run_suite(
         TimeElapsedColumn(),
         TextColumn("{task.fields[last]}"),
     )
-    # Runs of one seed share a simulated world (``SwarmSpec.reuse_simulation``, a small
+    # Runs of one seed share a simulated world (``run_in_process(reuse_simulation=True)``, a small
     # per-worker cache): hand them out together.
     order = sorted(range(len(specs)), key=lambda i: (specs[i].seed, i))
     where = f"{jobs} jobs" if client is None else f"cluster {cluster}, {_describe(client)}"

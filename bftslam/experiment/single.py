@@ -1,6 +1,6 @@
 """One experiment run: a seeded in-process swarm, evaluated from the observer node in every mode.
 
-``run_one(spec)`` builds the ``SwarmSpec`` (dev genesis with the spec's security threshold,
+``run_one(spec)`` builds the ``RunConfig`` (dev genesis with the spec's security threshold,
 the last ``byzantine`` robots running ``attack``), runs it on the in-memory bus with periodic
 PGO off (only the end-of-run map is scored), then for each mode of ``spec.modes``:
 
@@ -26,7 +26,8 @@ from typing import Any
 
 from bftslam.evaluation.run import RunData, RunEvaluation, evaluate, ingest
 from bftslam.experiment.suite import RunSpec
-from bftslam.inprocess import InProcessResult, SwarmSpec, run_in_process
+from bftslam.inprocess import InProcessResult, run_in_process
+from bftslam.run_config import RunConfig
 from contracts import ContractParams, Status
 from contracts.se2 import se2_between, se2_compose
 from node.mapping.pose_graph import LoopClosureEdge
@@ -55,8 +56,9 @@ class RunOutcome:
     cpu_s: float = 0.0
 
 
-def swarm_spec(spec: RunSpec) -> SwarmSpec:
-    """The in-process swarm of ``spec`` (periodic PGO off; the observer optimises at the end)."""
+def run_config(spec: RunSpec) -> RunConfig:
+    """The in-process swarm of ``spec`` (periodic PGO off; the observer optimises at the end;
+    run with ``reuse_simulation``: the runs of one seed share one simulation of the world)."""
     # Nothing reads maps or statuses during an experiment run: the observer's map and status
     # are computed once at the end.
     overrides: dict[str, Any] = {
@@ -67,7 +69,7 @@ def swarm_spec(spec: RunSpec) -> SwarmSpec:
     }
     if spec.initial_loop_closures:
         overrides["prior_loop_closures"] = initial_loop_closures(spec)
-    return SwarmSpec(
+    return RunConfig(
         scenario=spec.scenario,
         byzantine=spec.byzantine_ids,
         attack=None if spec.attack == "none" else spec.attack,
@@ -77,7 +79,6 @@ def swarm_spec(spec: RunSpec) -> SwarmSpec:
         node_overrides=overrides,
         contract=ContractParams(security_threshold=spec.security_threshold),
         faults=spec.faults,
-        reuse_simulation=True,
     )
 
 
@@ -104,7 +105,7 @@ def run_one(spec: RunSpec) -> RunOutcome:
         if key.endswith(_EVALUATED_TOPICS):
             ingest(data, key, round(t * 1e9), json.loads(payload))
 
-    result = run_in_process(swarm_spec(spec), tap=tap)
+    result = run_in_process(run_config(spec), tap=tap, reuse_simulation=True)
     sim_wall = time.perf_counter() - start
     observer = result.nodes[OBSERVER]
     data.run = {

@@ -11,7 +11,8 @@ from collections import Counter
 import pytest
 from attack_harness import canonical_signers
 
-from bftslam.inprocess import InProcessResult, SwarmSpec, run_in_process
+from bftslam.inprocess import InProcessResult, run_in_process
+from bftslam.run_config import RunConfig
 from contracts import RefusalReason, Status
 from simulator.scenario import default_scenario
 
@@ -34,7 +35,7 @@ SPECS = {
 
 @pytest.fixture(scope="module", params=sorted(SPECS))
 def run(request: pytest.FixtureRequest) -> tuple[str, InProcessResult]:
-    spec = SwarmSpec(
+    spec = RunConfig(
         SCENARIO,
         byzantine=BYZANTINE,
         attack=SPECS[request.param],

@@ -122,12 +122,13 @@ def test_in_a_dense_swarm_honest_witnesses_lift_two_colluders_past_threshold_2()
     """The weakness the formula predicts, in the simulated swarm: robots meeting at the same
     scenes keep witnessing the anchor, so the anchor's distorted closures to its partner reach
     level 3 (two colluders, two honest witnesses) and pass a threshold of 2."""
-    from bftslam.inprocess import SwarmSpec, run_in_process
+    from bftslam.inprocess import run_in_process
+    from bftslam.run_config import RunConfig
     from contracts import ContractParams
     from simulator.scenario import default_scenario
 
     scenario = default_scenario().with_overrides(comm_range=100.0, duration_s=600.0)
-    spec = SwarmSpec(
+    spec = RunConfig(
         scenario,
         byzantine=(6, 7),
         attack="collude:2@6,7",

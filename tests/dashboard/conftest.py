@@ -2,7 +2,8 @@
 
 import pytest
 
-from bftslam.inprocess import SwarmSpec, run_in_process
+from bftslam.inprocess import run_in_process
+from bftslam.run_config import RunConfig
 from simulator.scenario import default_scenario
 
 # Everyone in radio range: loop closures are proposed within minutes and validated by 600 s.
@@ -14,6 +15,6 @@ BYZANTINE = (6, 7)
 def dense_run():
     """``(InProcessResult, [(key, payload, sim t), ...])`` of every publication of the run."""
     messages = []
-    spec = SwarmSpec(DENSE, byzantine=BYZANTINE, attack="constant:9", seed=3, duration_s=600.0)
+    spec = RunConfig(DENSE, byzantine=BYZANTINE, attack="constant:9", seed=3, duration_s=600.0)
     result = run_in_process(spec, tap=lambda key, payload, t: messages.append((key, payload, t)))
     return result, messages

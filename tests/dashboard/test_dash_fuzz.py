@@ -4,7 +4,8 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 
-from bftslam.inprocess import SwarmSpec, run_in_process
+from bftslam.inprocess import run_in_process
+from bftslam.run_config import RunConfig
 from dashboard.app import create_app
 from dashboard.read_model import ReadModel
 from simulator.scenario import default_scenario
@@ -13,7 +14,7 @@ from simulator.scenario import default_scenario
 @pytest.fixture(scope="module")
 def api_schema():
     model = ReadModel("sim")
-    spec = SwarmSpec(
+    spec = RunConfig(
         default_scenario().with_overrides(comm_range=100.0),
         byzantine=(7,),
         attack="random:9",

@@ -12,7 +12,7 @@ import pytest
 from bftslam.experiment import runner
 from bftslam.experiment.results import COLUMNS
 from bftslam.experiment.runner import run_suite, write_run
-from bftslam.experiment.single import run_one, swarm_spec
+from bftslam.experiment.single import run_config, run_one
 from bftslam.experiment.suite import RunSpec, SuiteError, load_suite, suite_names
 from bftslam.inprocess import run_in_process
 from simulator.scenario import default_scenario
@@ -56,7 +56,7 @@ def test_modes_scored_at_the_end_equal_a_node_started_in_that_mode():
     # The claim that lets modes share one simulation: a node run in `unsecured` mode publishes
     # exactly the map the observer computes for `unsecured` at the end of a shared (secured) run.
     honest = spec(byzantine=0, attack="none", duration=600.0)
-    s = swarm_spec(honest)
+    s = run_config(honest)
     assert s.mode == "secured"
     overrides = dict(s.node_overrides, pgo_on_finish=True)
     direct = run_in_process(replace(s, mode="unsecured", node_overrides=overrides))
@@ -217,11 +217,10 @@ def test_publish_replaces_only_its_own_section(tmp_path):
 
 
 def test_replaying_a_memoised_simulation_equals_stepping_a_new_one():
-    s = swarm_spec(spec(duration=200.0))
-    assert s.reuse_simulation
-    fresh = run_in_process(replace(s, reuse_simulation=False))
-    replayed = run_in_process(s)
-    again = run_in_process(s)
+    s = run_config(spec(duration=200.0))
+    fresh = run_in_process(s)
+    replayed = run_in_process(s, reuse_simulation=True)
+    again = run_in_process(s, reuse_simulation=True)
     for a, b in ((fresh, replayed), (fresh, again)):
         assert {r: n.ledger.state.state_root() for r, n in a.nodes.items()} == {
             r: n.ledger.state.state_root() for r, n in b.nodes.items()

@@ -7,7 +7,8 @@ import pytest
 
 from bftslam.experiment.single import run_one
 from bftslam.experiment.suite import RunSpec
-from bftslam.inprocess import SwarmSpec, run_in_process
+from bftslam.inprocess import run_in_process
+from bftslam.run_config import RunConfig
 from node.genesis import make_dev_genesis
 from node.store import BlockStore
 from simulator.faults import faults_from_list
@@ -23,8 +24,8 @@ def dense(n):
     return BASE.with_overrides(comm_range=100.0, n_robots=n, initial_poses=BASE.initial_poses[:n])
 
 
-def run(n, duration, faults, tap=None, **changes):
-    spec = SwarmSpec(
+def run(n, duration, faults, tap=None, data_dir=None, **changes):
+    spec = RunConfig(
         dense(n),
         seed=2,
         duration_s=duration,
@@ -32,7 +33,7 @@ def run(n, duration, faults, tap=None, **changes):
         node_overrides=NO_PGO,
         **changes,
     )
-    return run_in_process(spec, tap=tap)
+    return run_in_process(spec, tap=tap, data_dir=data_dir)
 
 
 def heads_agree(result):

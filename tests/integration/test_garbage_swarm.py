@@ -21,6 +21,7 @@ from typing import Any
 
 import pytest
 
+from bftslam.run_config import NodeArgs
 from bftslam.swarm import Supervisor, SwarmOptions, free_port, prepare
 from contracts import LoopClosureProposal
 from node import crypto
@@ -173,7 +174,7 @@ def wait_for(condition: Any, timeout_s: float, supervisor: Supervisor, what: str
 
 def test_swarm_survives_a_garbage_storm(tmp_path: Path) -> None:
     opts = SwarmOptions(robots=ROBOTS, byzantine=0, out=tmp_path, swarm=SWARM)
-    genesis_path, keys_dir = prepare(opts)
+    genesis_path, keys_dir = prepare(opts.out, opts.run_config())
     scenario = tmp_path / "scenario.toml"
     scenario.write_text(SCENARIO)
     samples = valid_samples(genesis_path)
@@ -189,9 +190,8 @@ def test_swarm_survives_a_garbage_storm(tmp_path: Path) -> None:
         transport = open_client(endpoint, 20.0)
         watcher = Watcher(transport, keys)
         for robot in range(ROBOTS):
-            argv = ["node", "--id", str(robot), "--genesis", str(genesis_path)]
-            argv += ["--key", str(keys_dir / f"robot{robot}.json")]
-            argv += ["--data", str(tmp_path / f"node{robot}"), "--pgo-interval", "1000000"]
+            key, data = keys_dir / f"robot{robot}.json", tmp_path / f"node{robot}"
+            argv = NodeArgs(robot, genesis_path, key, data, pgo_interval_s=1e6).to_argv()
             supervisor.start(f"node{robot}", argv + client)
         wait_for(lambda: len(watcher.statuses) == ROBOTS, 60, supervisor, "the nodes")
         sim_argv = ["simulate", "--swarm", SWARM, "--scenario", str(scenario), "--seed", "3"]

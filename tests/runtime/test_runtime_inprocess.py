@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from bftslam.inprocess import SwarmSpec, run_in_process
+from bftslam.inprocess import run_in_process
+from bftslam.run_config import RunConfig
 from contracts import Status
 from node import crypto
 from node.genesis import make_dev_genesis
@@ -27,12 +28,12 @@ def fingerprint(result):
 
 @pytest.fixture(scope="module")
 def attacked_run():
-    spec = SwarmSpec(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=3)
+    spec = RunConfig(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=3)
     return run_in_process(spec)
 
 
 def test_same_seed_is_bit_reproducible(attacked_run):
-    spec = SwarmSpec(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=3)
+    spec = RunConfig(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=3)
     assert fingerprint(run_in_process(spec)) == fingerprint(attacked_run)
 
 
@@ -50,7 +51,7 @@ def test_chains_converge_and_byzantine_closures_never_validate(attacked_run):
 
 
 def test_a_different_seed_gives_a_different_run(attacked_run):
-    spec = SwarmSpec(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=4)
+    spec = RunConfig(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=4)
     assert fingerprint(run_in_process(spec)) != fingerprint(attacked_run)
 
 
