@@ -34,8 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from contracts.covariance import covariance_problem
 from contracts.loop_closure import (
     EdgeGeometry,
+    LoopClosureContract,
     RefusalReason,
     Status,
     _transported,
@@ -88,7 +90,7 @@ def evaluate_stream(
     ``None`` if the stream needs the sequential contract (see the module docstring)."""
     if params.rotation_tolerance >= MAX_BATCH_ROTATION_TOLERANCE:
         return None
-    stream = _Stream(proposals, accounts)
+    stream = _Stream(proposals, accounts, params)
     superset = stream.superset
     index = np.asarray(superset, dtype=np.int64)
     n_pos, q_pos, r_pos = _candidate_triangles(
@@ -114,7 +116,43 @@ def evaluate_stream(
     )
     thetas: FloatArray = stream.geometry["t"]  # type: ignore[assignment]
     _gate_wide_rotations(proposals, thetas, closing, first, second, params, ok)
+    if params.negative_evidence:
+        return _with_evidence(proposals, params, accounts, closing, first, second, ok)
     return _sweep(stream, params, closing[ok], first[ok], second[ok])
+
+
+def _with_evidence(
+    proposals: Sequence[LoopClosureProposal],
+    params: ContractParams,
+    accounts: Sequence[int],
+    closing: IntArray,
+    first: IntArray,
+    second: IntArray,
+    ok: BoolArray,
+) -> StreamOutcome:
+    """With negative evidence the bookkeeping is the contract's own (failed triangles are
+    evidence, refusals by evidence change the candidate set): ``propose`` in order, with
+    every triangle's gate, passed or failed, taken from the arrays."""
+    contract = LoopClosureContract(params, accounts)
+    contract._gate_cache = dict(
+        zip(
+            zip(closing.tolist(), first.tolist(), second.tolist(), strict=True),
+            ok.tolist(),
+            strict=True,
+        )
+    )
+    for proposal in proposals:
+        contract.propose(proposal)
+    contract._gate_cache = None
+    records = contract.records
+    return StreamOutcome(
+        [r.status for r in records],
+        [r.security_level for r in records],
+        [r.reason for r in records],
+        np.asarray(contract.triangles, dtype=np.int64).reshape(-1, 3),
+        dict(contract.reputation),
+        dict(contract.balances),
+    )
 
 
 class _Stream:
@@ -123,7 +161,12 @@ class _Stream:
     (``_geometry``), and ``superset``: the first structurally valid proposal of each edge,
     the accepted ones when nobody runs out of balance."""
 
-    def __init__(self, proposals: Sequence[LoopClosureProposal], accounts: Sequence[int]) -> None:
+    def __init__(
+        self,
+        proposals: Sequence[LoopClosureProposal],
+        accounts: Sequence[int],
+        params: ContractParams,
+    ) -> None:
         known = set(accounts)
         self.proposals = proposals
         self.accounts = sorted(known)
@@ -143,6 +186,17 @@ class _Stream:
                 self.structural[i] = RefusalReason.UNKNOWN_RECEIVER
             elif p.sender == p.receiver:
                 self.structural[i] = RefusalReason.SELF_LOOP
+            elif p.covariance is not None and (
+                covariance_problem(
+                    p.covariance,
+                    params.sensor_sigma_translation,
+                    params.sensor_sigma_rotation,
+                    params.covariance_ratio,
+                    params.max_condition,
+                )
+                is not None
+            ):
+                self.structural[i] = RefusalReason.BAD_COVARIANCE
             else:
                 key = (p.scene, p.sender, p.sender_keyframe, p.receiver, p.receiver_keyframe)
                 edge = edge_ids.setdefault(key, len(edge_ids))

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import TYPE_CHECKING, TypeVar
 
+from contracts.covariance import covariance_problem
+from contracts.evidence import Contradiction, EvidenceLedger
 from contracts.params import ContractParams
 from contracts.proposal import LoopClosureProposal, Vertex
 from contracts.se2 import cycle_covariance, cycle_residual, mahalanobis_squared, wrap_angle
@@ -31,7 +33,7 @@ if TYPE_CHECKING:
     import numpy as np
     import numpy.typing as npt
 
-STATE_ENCODING_VERSION = 1
+STATE_ENCODING_VERSION = 2
 
 Num = TypeVar("Num", float, "npt.NDArray[np.float64]")
 """A float or a float64 array: the gate's helpers serve both."""
@@ -54,6 +56,20 @@ class RefusalReason(StrEnum):
     REPLAY = "replay"
     DUPLICATE = "duplicate"
     INSUFFICIENT_BALANCE = "insufficient_balance"
+    BAD_COVARIANCE = "bad_covariance"
+    """The covariance fails ``contracts.covariance`` (indefinite, ill-conditioned, or outside
+    the sensor model's floors and ceilings)."""
+    FLAGGED_SENDER = "flagged_sender"
+    """The sender is flagged (``contracts.evidence``): refused on arrival, or, for a proposal
+    accepted earlier, refused when its sender was flagged."""
+    REFUTED = "refuted"
+    """Accepted, then refuted by conclusive failed triangles from ``refute_witnesses``
+    distinct third parties (``contracts.evidence``)."""
+
+
+EVIDENCE_REASONS = frozenset({RefusalReason.FLAGGED_SENDER, RefusalReason.REFUTED})
+"""Reasons that can refuse a proposal after it was accepted and staked (by evidence); a
+record refused for them with ``LoopClosureRecord.staked`` was on the books as a measurement."""
 
 
 _STATUS_CODE = {Status.PENDING: 0, Status.VALIDATED: 1, Status.REFUSED: 2}
@@ -78,11 +94,25 @@ class LoopClosureRecord:
     reason: RefusalReason | None = None
     witnesses: set[int] = field(default_factory=set)
     geometry: EdgeGeometry | None = None
+    disputed: bool = False
+    """In a failed mutual pair (``contracts.evidence``): its triangles give no support."""
+    staked: bool = False
+    """Accepted at proposal time (the stake was taken), whatever its status now."""
+    paid: bool = False
+    """Its stake and reward were paid back (once, on its first validation)."""
+    accusers: set[int] = field(default_factory=set)
+    """Third parties of conclusive failed triangles holding it (``contracts.evidence``)."""
 
     @property
     def security_level(self) -> int:
         """Number of distinct robot sets among the accepted triangles holding this closure."""
         return len(self.witnesses)
+
+    @property
+    def measured(self) -> bool:
+        """Whether it stands as a measurement a robot sent: not refused, or refused only by
+        negative evidence (what an unsecured back end would still use)."""
+        return self.status is not Status.REFUSED or self.reason in EVIDENCE_REASONS
 
     @property
     def robot_sets(self) -> set[frozenset[int]]:
@@ -99,6 +129,10 @@ class LoopClosureRecord:
             self.reason,
             set(self.witnesses),
             self.geometry,
+            self.disputed,
+            self.staked,
+            self.paid,
+            set(self.accusers),
         )
 
 
@@ -113,6 +147,9 @@ class ProposalOutcome:
     reason: RefusalReason | None
     new_triangles: tuple[Triangle, ...]
     newly_validated: tuple[int, ...]
+    newly_revoked: tuple[int, ...] = ()
+    """Earlier validated closures that this proposal's evidence turned back to pending or
+    refused (never with ``negative_evidence`` off)."""
 
 
 def triangle_holds(
@@ -195,6 +232,21 @@ def fast_triangle_holds(
     if not det > 1e-300:
         return False
     return quadratic / det <= params.chi2_threshold
+
+
+IDENTITY_GEOMETRY: EdgeGeometry = (0.0, 0.0, 0.0, 1.0, 0.0, (0.0,) * 9)
+"""The identity transform with zero covariance, as ``EdgeGeometry``."""
+
+
+def pair_holds(g1: EdgeGeometry, g2: EdgeGeometry, params: ContractParams) -> bool:
+    """Gate of a mutual pair ``u -> v``, ``v -> u``: the 2-cycle residual ``T_1 T_2`` against
+    the same tolerances and chi-square threshold as a triangle, with covariance
+    ``Ad(T_1) S_1 Ad(T_1)^T + S_2`` (``fast_triangle_holds`` with the identity, zero
+    covariance, as its middle edge; the chi-square test runs when both carry a covariance)."""
+    if g1[5] is None or g2[5] is None:
+        middle: EdgeGeometry = (0.0, 0.0, 0.0, 1.0, 0.0, None)
+        return fast_triangle_holds(g1, middle, g2, params)
+    return fast_triangle_holds(g1, IDENTITY_GEOMETRY, g2, params)
 
 
 # The two helpers below use only +, - and *, so they serve floats and numpy arrays alike: the
@@ -281,6 +333,15 @@ class LoopClosureContract:
         # (scene, tail) -> {head: index} and (scene, head) -> {tail: index}, non-refused only.
         self._out_edges: dict[tuple[str, Vertex], dict[Vertex, int]] = {}
         self._in_edges: dict[tuple[str, Vertex], dict[Vertex, int]] = {}
+        self.evidence = EvidenceLedger()
+        self._triangles_of: dict[int, list[int]] = {}
+        """Record index -> positions in ``triangles`` of the accepted triangles holding it."""
+        self._failed_of: dict[int, list[int]] = {}
+        """Record index -> positions in ``evidence.contradictions`` of its failed triangles."""
+        self._gate_cache: dict[tuple[int, int, int], bool] | None = None
+        """Precomputed triangle gates ``(new, q, r) -> holds`` (``contracts.batch``)."""
+        self._credible: frozenset[int] = frozenset()
+        self._tally_dirty = False
 
     # -- queries -------------------------------------------------------------------------------
 
@@ -300,10 +361,22 @@ class LoopClosureContract:
         """Indices of validated loop closures, ascending."""
         return [r.index for r in self.records if r.status is Status.VALIDATED]
 
+    def flagged_senders(self) -> list[int]:
+        """Robots flagged by negative evidence (``contracts.evidence``), ascending: slashed,
+        every closure they sent refused."""
+        return sorted(self.evidence.flagged)
+
+    def status_of(self, index: int) -> tuple[Status, RefusalReason | None, int]:
+        """``(status, reason, security level)`` of proposal ``index``."""
+        r = self.records[index]
+        return r.status, r.reason, r.security_level
+
     # -- transition ----------------------------------------------------------------------------
 
     def propose(self, proposal: LoopClosureProposal) -> ProposalOutcome:
         """Apply one proposal (already checked by ``LoopClosureProposal.validated``)."""
+        if self.params.negative_evidence:
+            return self._propose_with_evidence(proposal)
         index = len(self.records)
         sender, scene = proposal.sender, proposal.scene
         tail = (sender, proposal.sender_keyframe)
@@ -316,7 +389,7 @@ class LoopClosureContract:
 
         params = self.params
         self.balances[sender] -= params.stake
-        record = LoopClosureRecord(index, proposal, Status.PENDING)
+        record = LoopClosureRecord(index, proposal, Status.PENDING, staked=True, paid=False)
         record.geometry = edge_geometry(proposal)
         self.records.append(record)
         self._by_edge[edge_key] = index
@@ -342,6 +415,7 @@ class LoopClosureContract:
             level = len(member.witnesses)
             if level >= threshold:
                 member.status = Status.VALIDATED
+                member.paid = True
                 member_sender = member.proposal.sender
                 self.balances[member_sender] += params.stake + params.reward
                 self.reputation[member_sender] += level
@@ -360,6 +434,21 @@ class LoopClosureContract:
             return RefusalReason.UNKNOWN_RECEIVER
         if proposal.sender == proposal.receiver:
             return RefusalReason.SELF_LOOP
+        params = self.params
+        cov = proposal.covariance
+        if cov is not None and (
+            covariance_problem(
+                cov,
+                params.sensor_sigma_translation,
+                params.sensor_sigma_rotation,
+                params.covariance_ratio,
+                params.max_condition,
+            )
+            is not None
+        ):
+            return RefusalReason.BAD_COVARIANCE
+        if proposal.sender in self.evidence.flagged:
+            return RefusalReason.FLAGGED_SENDER
         existing = self._by_edge.get(edge_key)
         if existing is not None:
             if self.records[existing].proposal == proposal:
@@ -443,6 +532,275 @@ class LoopClosureContract:
             self.balances[account] = max(0, self.balances[account] - amount)
             self.reputation[account] = 0
 
+    # -- with negative evidence (contracts.evidence) -------------------------------------------
+
+    def _propose_with_evidence(self, proposal: LoopClosureProposal) -> ProposalOutcome:
+        """``propose`` with negative evidence: mutual pairs and failed triangles are recorded,
+        disputed closures give no support, refuted and flagged senders' closures are refused,
+        and support lost to evidence turns validated closures back to pending."""
+        index = len(self.records)
+        sender, scene = proposal.sender, proposal.scene
+        tail = (sender, proposal.sender_keyframe)
+        head = (proposal.receiver, proposal.receiver_keyframe)
+        edge_key = (scene, *tail, *head)
+        reason = self._refusal(proposal, edge_key)
+        if reason is not None:
+            self.records.append(LoopClosureRecord(index, proposal, Status.REFUSED, reason))
+            return ProposalOutcome(index, Status.REFUSED, reason, (), ())
+        params = self.params
+        records = self.records
+        evidence = self.evidence
+        self.balances[sender] -= params.stake
+        record = LoopClosureRecord(index, proposal, Status.PENDING, staked=True)
+        record.geometry = edge_geometry(proposal)
+        records.append(record)
+        self._by_edge[edge_key] = index
+        touched: set[int] = set()
+        # The mutual pair: the reverse measurement of the same two keyframes.
+        reverse = self._by_edge.get((scene, *head, *tail))
+        if reverse is not None and records[reverse].status is not Status.REFUSED:
+            partner = records[reverse]
+            holds = pair_holds(partner.geometry, record.geometry, params)  # type: ignore[arg-type]
+            evidence.tally_pair(sender, partner.proposal.sender, holds)
+            self._tally_dirty = True
+            if not holds:
+                evidence.contradictions.append(Contradiction("pair", (reverse, index), index))
+                record.disputed = True
+                if not partner.disputed:
+                    partner.disputed = True
+                    touched.update(self._support_neighbours(reverse))
+        new_triangles, failed = self._cycles_with_evidence(record, scene, tail, head)
+        for triangle in new_triangles:
+            touched.update(triangle)
+        out_edges = self._out_edges.setdefault((scene, tail), {})
+        out_edges[head] = index
+        self._in_edges.setdefault((scene, head), {})[tail] = index
+        validated: list[int] = []
+        revoked: list[int] = []
+        conclusive: set[int] = set(failed)
+        self._settle(touched, conclusive, validated, revoked, index)
+        return ProposalOutcome(
+            index,
+            record.status,
+            record.reason,
+            tuple(new_triangles),
+            tuple(sorted(set(validated) - set(revoked))),
+            tuple(sorted(set(revoked) - set(validated))),
+        )
+
+    def _cycles_with_evidence(
+        self, record: LoopClosureRecord, scene: str, tail: Vertex, head: Vertex
+    ) -> tuple[list[Triangle], list[int]]:
+        """Gate every triangle ``new -> q -> r`` the new record closes with two other robots;
+        register the accepted ones (``triangles``, ``_triangles_of``) and record the failed
+        ones as contradictions (``_failed_of``). Returns the accepted triangles and the
+        positions of the new contradictions."""
+        accepted: list[Triangle] = []
+        failed: list[int] = []
+        out_of_head = self._out_edges.get((scene, head))
+        into_tail = self._in_edges.get((scene, tail))
+        if not out_of_head or not into_tail:
+            return accepted, failed
+        thirds = out_of_head.keys() & into_tail.keys()
+        p = record.proposal
+        records, params, index = self.records, self.params, record.index
+        cache = self._gate_cache
+        contradictions = self.evidence.contradictions
+        for w in sorted(thirds, key=out_of_head.__getitem__):
+            if w[0] in (p.sender, p.receiver):
+                continue
+            q_index, r_index = out_of_head[w], into_tail[w]
+            holds = None if cache is None else cache.get((index, q_index, r_index))
+            if holds is None:
+                holds = fast_triangle_holds(
+                    record.geometry,  # type: ignore[arg-type]
+                    records[q_index].geometry,  # type: ignore[arg-type]
+                    records[r_index].geometry,  # type: ignore[arg-type]
+                    params,
+                )
+            triangle = (q_index, r_index, index) if q_index < r_index else (r_index, q_index, index)
+            if holds:
+                position = len(self.triangles)
+                self.triangles.append(triangle)
+                accepted.append(triangle)
+                for member in triangle:
+                    self._triangles_of.setdefault(member, []).append(position)
+            else:
+                position = len(contradictions)
+                contradictions.append(Contradiction("triangle", triangle, index))
+                failed.append(position)
+                for member in triangle:
+                    self._failed_of.setdefault(member, []).append(position)
+        return accepted, failed
+
+    def _support_neighbours(self, index: int) -> set[int]:
+        """Members of the accepted triangles holding ``index`` (whose support it gives)."""
+        out: set[int] = set()
+        triangles = self.triangles
+        for position in self._triangles_of.get(index, ()):
+            out.update(triangles[position])
+        return out
+
+    def _third(self, triangle: Sequence[int], member: int) -> int:
+        """The robot of ``triangle`` that is neither ``member``'s sender nor its receiver."""
+        p = self.records[member].proposal
+        for other in triangle:
+            robot = self.records[other].proposal.sender
+            if robot != p.sender and robot != p.receiver:
+                return robot
+        raise AssertionError("a triangle has three distinct robots")  # pragma: no cover
+
+    def _counts(self, triangle: Triangle) -> bool:
+        """Whether an accepted triangle gives support: no member refused or disputed."""
+        records = self.records
+        for member in triangle:
+            r = records[member]
+            if r.disputed or r.status is Status.REFUSED:
+                return False
+        return True
+
+    def _settle(
+        self,
+        touched: set[int],
+        conclusive: set[int],
+        validated: list[int],
+        revoked: list[int],
+        newest: int,
+    ) -> None:
+        """Bring support, statuses, refutations and flags to their fixed point.
+
+        ``touched``: records whose support may have changed; ``conclusive``: contradictions to
+        test for refutation. Loops until nothing changes: refusals (refuted, flagged) touch the
+        members of their triangles, validations make failed triangles conclusive.
+        """
+        params, records, evidence = self.params, self.records, self.evidence
+        while True:
+            for i in sorted(touched):
+                self._recount(records[i], validated, revoked)
+            touched = set()
+            # A validated record can make its failed triangles conclusive.
+            for i in validated:
+                conclusive.update(self._failed_of.get(i, ()))
+            refused: list[int] = []
+            for position in sorted(conclusive):
+                self._test_conclusive(evidence.contradictions[position], refused)
+            conclusive = set()
+            credible = frozenset(
+                r for r, rep in self.reputation.items() if rep > 0 and r not in evidence.flagged
+            )
+            if credible != self._credible:
+                self._credible = credible
+                self._tally_dirty = True
+            while self._tally_dirty:
+                self._tally_dirty = False
+                robot = evidence.flag_candidate(
+                    list(self.balances),
+                    set(self._credible),
+                    params.dispute_min_failures,
+                    params.flag_min_accusers,
+                )
+                if robot is not None:
+                    self._flag(robot, newest, refused, revoked)
+            for robot, strikes in sorted(evidence.strikes.items()):
+                if strikes >= params.strike_limit and robot not in evidence.flagged:
+                    self._flag(robot, newest, refused, revoked)
+            for i in refused:
+                touched.update(self._support_neighbours(i))
+            if not touched:
+                return
+
+    def _recount(self, record: LoopClosureRecord, validated: list[int], revoked: list[int]) -> None:
+        """Recompute ``record``'s witnesses from its counting triangles; validate or revoke."""
+        if record.status is Status.REFUSED:
+            return
+        index = record.index
+        triangles = self.triangles
+        witnesses = {
+            self._third(triangles[t], index)
+            for t in self._triangles_of.get(index, ())
+            if self._counts(triangles[t])
+        }
+        old_level = len(record.witnesses)
+        record.witnesses = witnesses
+        level = len(witnesses)
+        sender = record.proposal.sender
+        params = self.params
+        if record.status is Status.VALIDATED:
+            if level >= params.security_threshold:
+                self._add_reputation(sender, level - old_level)
+            else:
+                record.status = Status.PENDING
+                self._add_reputation(sender, -old_level)
+                revoked.append(index)
+        elif level >= params.security_threshold:
+            record.status = Status.VALIDATED
+            self.reputation[sender] += level
+            if not record.paid:
+                record.paid = True
+                self.balances[sender] += params.stake + params.reward
+            validated.append(index)
+
+    def _test_conclusive(self, contradiction: Contradiction, refused: list[int]) -> None:
+        """A failed triangle whose two other members are validated accuses the third, through
+        its third party (when credible); ``refute_witnesses`` distinct accusers beyond its own
+        witnesses, and more accusers than witnesses, refute it (a strike for its sender)."""
+        records, params = self.records, self.params
+        members = contradiction.members
+        live = [records[m] for m in members]
+        if any(r.status is Status.REFUSED for r in live):
+            return
+        for m in members:
+            record = records[m]
+            others = [records[o] for o in members if o != m]
+            if not all(o.status is Status.VALIDATED and not o.disputed for o in others):
+                continue
+            accuser = self._third(members, m)
+            if accuser not in self._credible or accuser == record.proposal.sender:
+                continue
+            record.accusers.add(accuser)
+            beyond = record.accusers - record.witnesses
+            if (
+                len(beyond) >= params.refute_witnesses
+                and len(record.accusers) > len(record.witnesses)
+                and record.status is not Status.REFUSED
+            ):
+                self._refuse(record, RefusalReason.REFUTED, refused)
+                sender = record.proposal.sender
+                self.evidence.strikes[sender] = self.evidence.strikes.get(sender, 0) + 1
+
+    def _add_reputation(self, robot: int, delta: int) -> None:
+        """Change ``robot``'s reputation by ``delta``, never below 0 (``penalise`` zeroes it)."""
+        self.reputation[robot] = max(0, self.reputation[robot] + delta)
+
+    def _refuse(self, record: LoopClosureRecord, reason: RefusalReason, refused: list[int]) -> None:
+        """Refuse an accepted record by evidence: out of the indexes, its reputation back."""
+        if record.status is Status.VALIDATED:
+            self._add_reputation(record.proposal.sender, -len(record.witnesses))
+        record.status = Status.REFUSED
+        record.reason = reason
+        record.witnesses = set()
+        p = record.proposal
+        tail, head = (p.sender, p.sender_keyframe), (p.receiver, p.receiver_keyframe)
+        out_edges = self._out_edges.get((p.scene, tail))
+        if out_edges is not None and out_edges.get(head) == record.index:
+            del out_edges[head]
+        in_edges = self._in_edges.get((p.scene, head))
+        if in_edges is not None and in_edges.get(tail) == record.index:
+            del in_edges[tail]
+        refused.append(record.index)
+
+    def _flag(self, robot: int, newest: int, refused: list[int], revoked: list[int]) -> None:
+        """Flag ``robot``: slashed (balance 0), every closure it sent refused."""
+        self.evidence.flagged[robot] = newest
+        self.balances[robot] = 0
+        self._tally_dirty = True
+        for record in self.records:
+            if record.proposal.sender == robot and record.status is not Status.REFUSED:
+                if record.status is Status.VALIDATED:
+                    revoked.append(record.index)
+                self._refuse(record, RefusalReason.FLAGGED_SENDER, refused)
+        self._credible = self._credible - {robot}
+
     # -- snapshots and digests -----------------------------------------------------------------
 
     def copy(self) -> LoopClosureContract:
@@ -456,6 +814,12 @@ class LoopClosureContract:
         other._by_edge = dict(self._by_edge)
         other._out_edges = {k: dict(v) for k, v in self._out_edges.items()}
         other._in_edges = {k: dict(v) for k, v in self._in_edges.items()}
+        other.evidence = self.evidence.copy()
+        other._triangles_of = {k: list(v) for k, v in self._triangles_of.items()}
+        other._failed_of = {k: list(v) for k, v in self._failed_of.items()}
+        other._gate_cache = None
+        other._credible = self._credible
+        other._tally_dirty = self._tally_dirty
         return other
 
     def encode_state(self) -> bytes:
@@ -463,8 +827,13 @@ class LoopClosureContract:
 
         Layout (big-endian): version u8; account count u32, then per account ascending
         ``id u32, balance i64, reputation i64``; record count u32, then per record
-        ``status u8, reason u8, level u32, scene length u16, scene utf-8, sender u32,
-        sender_kf u64, receiver u32, receiver_kf u64``; triangle count u32, then ``3 x u32``.
+        ``status u8, reason u8, level u32, evidence bits u8 (1 disputed, 2 staked, 4 paid),
+        scene length u16, scene utf-8, sender u32, sender_kf u64, receiver u32,
+        receiver_kf u64``; triangle count u32, then ``3 x u32``; then the evidence
+        (``contracts.evidence``): contradiction count u32, each ``member count u8, members
+        u32...``; pair-tally count u32, each ``robot u32, robot u32, passed u32, failed u32``
+        ascending; strike count u32, each ``robot u32, strikes u32``; flagged count u32, each
+        ``robot u32, at u32``.
         """
         parts = [struct.pack(">BI", STATE_ENCODING_VERSION, len(self.balances))]
         for account in sorted(self.balances):
@@ -477,10 +846,11 @@ class LoopClosureContract:
             scene = p.scene.encode()
             parts.append(
                 struct.pack(
-                    f">BBIH{len(scene)}sIQIQ",
+                    f">BBIBH{len(scene)}sIQIQ",
                     _STATUS_CODE[r.status],
                     _REASON_CODE[r.reason] if r.reason else 0,
                     r.security_level,
+                    r.disputed | (r.staked << 1) | (r.paid << 2),
                     len(scene),
                     scene,
                     p.sender,
@@ -491,6 +861,19 @@ class LoopClosureContract:
             )
         parts.append(struct.pack(">I", len(self.triangles)))
         parts.extend(struct.pack(">III", *t) for t in self.triangles)
+        evidence = self.evidence
+        parts.append(struct.pack(">I", len(evidence.contradictions)))
+        for c in evidence.contradictions:
+            parts.append(struct.pack(f">B{len(c.members)}I", len(c.members), *c.members))
+        parts.append(struct.pack(">I", len(evidence.pair_tally)))
+        for pair in sorted(evidence.pair_tally):
+            parts.append(struct.pack(">IIII", *pair, *evidence.pair_tally[pair]))
+        parts.append(struct.pack(">I", len(evidence.strikes)))
+        for robot in sorted(evidence.strikes):
+            parts.append(struct.pack(">II", robot, evidence.strikes[robot]))
+        parts.append(struct.pack(">I", len(evidence.flagged)))
+        for robot in sorted(evidence.flagged):
+            parts.append(struct.pack(">II", robot, evidence.flagged[robot]))
         return b"".join(parts)
 
     def state_digest(self) -> bytes:

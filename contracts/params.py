@@ -12,6 +12,17 @@ from contracts.errors import ContractError
 CHI2_3DOF_9999 = 21.108
 
 
+_FLOAT_FIELDS = (
+    "translation_tolerance",
+    "rotation_tolerance",
+    "chi2_threshold",
+    "sensor_sigma_translation",
+    "sensor_sigma_rotation",
+    "covariance_ratio",
+    "max_condition",
+)
+
+
 @dataclass(frozen=True, slots=True)
 class ContractParams:
     """Tunable rules of the loop-closure contract.
@@ -27,6 +38,17 @@ class ContractParams:
     - ``chi2_threshold``: when all three edges of a triangle carry a covariance, the squared
       Mahalanobis norm of the residual must also be below this; ``0`` disables the gate.
     - ``initial_balance``, ``stake``, ``reward``: token economics (integers).
+    - ``sensor_sigma_translation`` (m), ``sensor_sigma_rotation`` (rad): the loop-closure
+      sensor model's nominal standard deviations; ``covariance_ratio``: a proposal's
+      covariance must have each standard deviation within ``[sigma / ratio, sigma * ratio]``
+      (``0``: no floors or ceilings); ``max_condition``: bound on the condition number of its
+      correlation matrix (``contracts.covariance``).
+    - ``negative_evidence``: record failed cycles and act on them (``contracts.evidence``;
+      ``False``: the thesis's rules). ``dispute_min_failures``: failed mutual pairs between
+      two robots (and more than their passed ones) before they dispute each other;
+      ``flag_min_accusers``: credible robots disputing a sender, and more than agree with it,
+      before it is flagged; ``refute_witnesses``: distinct third parties whose conclusive
+      failed cycles refute a proposal; ``strike_limit``: refuted proposals that flag a sender.
     """
 
     security_threshold: int = 1
@@ -36,9 +58,37 @@ class ContractParams:
     initial_balance: int = 100
     stake: int = 1
     reward: int = 1
+    sensor_sigma_translation: float = 0.05
+    sensor_sigma_rotation: float = 0.01
+    covariance_ratio: float = 10.0
+    max_condition: float = 1e4
+    negative_evidence: bool = True
+    dispute_min_failures: int = 2
+    flag_min_accusers: int = 3
+    refute_witnesses: int = 2
+    strike_limit: int = 3
+
+    @classmethod
+    def thesis(cls, **overrides: Any) -> ContractParams:
+        """The thesis's literal rules: triangles only, no negative evidence, no covariance
+        floors or ceilings (a covariance must still be positive definite)."""
+        values: dict[str, Any] = {"negative_evidence": False, "covariance_ratio": 0.0}
+        values.update(overrides)
+        return cls(**values)
 
     def __post_init__(self) -> None:
-        for name in ("security_threshold", "initial_balance", "stake", "reward"):
+        if not isinstance(self.negative_evidence, bool):
+            raise ContractError("negative_evidence must be a boolean")
+        for name in (
+            "security_threshold",
+            "initial_balance",
+            "stake",
+            "reward",
+            "dispute_min_failures",
+            "flag_min_accusers",
+            "refute_witnesses",
+            "strike_limit",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ContractError(f"{name} must be an integer")
@@ -46,7 +96,7 @@ class ContractParams:
                 raise ContractError(f"{name} must fit in 64 bits")
         if self.security_threshold >= 2**32:
             raise ContractError("security_threshold must be below 2**32")
-        for name in ("translation_tolerance", "rotation_tolerance", "chi2_threshold"):
+        for name in _FLOAT_FIELDS:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ContractError(f"{name} must be a number")
@@ -60,6 +110,17 @@ class ContractParams:
             raise ContractError("chi2_threshold must be >= 0")
         if self.initial_balance < 0 or self.stake < 0 or self.reward < 0:
             raise ContractError("initial_balance, stake and reward must be >= 0")
+        if not self.sensor_sigma_translation > 0 or not self.sensor_sigma_rotation > 0:
+            raise ContractError("sensor sigmas must be positive")
+        if not (self.covariance_ratio == 0 or self.covariance_ratio >= 1):
+            raise ContractError("covariance_ratio must be 0 (off) or >= 1")
+        if not self.max_condition > 3:
+            raise ContractError("max_condition must be > 3")
+        for name in ("dispute_min_failures", "flag_min_accusers", "refute_witnesses"):
+            if not 1 <= getattr(self, name) < 2**16:
+                raise ContractError(f"{name} must be in 1..65535")
+        if not 1 <= self.strike_limit < 2**32:
+            raise ContractError("strike_limit must be in 1..2**32-1")
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready dict."""

@@ -27,7 +27,7 @@ from node.errors import GenesisError
 from node.keys import SWARM_PATTERN
 
 MAGIC_GENESIS = 0x47  # "G"
-GENESIS_VERSION = 1
+GENESIS_VERSION = 2
 MAX_SWARM_LENGTH = 64
 MAX_AUTHORITIES = 1024
 
@@ -154,7 +154,10 @@ class Genesis:
 
         swarm str(u16); N u16, N x (robot u16, key 32); contract params (security_threshold
         u32, translation_tolerance f64, rotation_tolerance f64, chi2_threshold f64,
-        initial_balance i64, stake i64, reward i64); block_period_s f64; signer_limit u16;
+        initial_balance i64, stake i64, reward i64, sensor_sigma_translation f64,
+        sensor_sigma_rotation f64, covariance_ratio f64, max_condition f64,
+        negative_evidence u8, dispute_min_failures u16, flag_min_accusers u16,
+        refute_witnesses u16, strike_limit u32); block_period_s f64; signer_limit u16;
         out_of_turn_delay_s f64; max_block_txs u32; max_tx_bytes u32; max_block_bytes u32;
         genesis_time f64; max_future_drift_s f64.
         """
@@ -165,6 +168,10 @@ class Genesis:
         p = self.contract_params
         w.u32(p.security_threshold).f64(p.translation_tolerance).f64(p.rotation_tolerance)
         w.f64(p.chi2_threshold).i64(p.initial_balance).i64(p.stake).i64(p.reward)
+        w.f64(p.sensor_sigma_translation).f64(p.sensor_sigma_rotation)
+        w.f64(p.covariance_ratio).f64(p.max_condition).u8(int(p.negative_evidence))
+        w.u16(p.dispute_min_failures).u16(p.flag_min_accusers).u16(p.refute_witnesses)
+        w.u32(p.strike_limit)
         w.f64(float(self.block_period_s)).u16(self.signer_limit)
         w.f64(float(self.out_of_turn_delay_s))
         w.u32(self.max_block_txs).u32(self.max_tx_bytes).u32(self.max_block_bytes)

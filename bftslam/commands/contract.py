@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import gc
 import sys
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -29,59 +30,56 @@ CONTRACT_PARAM_HELP = {
     "initial_balance": "tokens every robot starts with",
     "stake": "tokens a proposal costs its sender, given back when it is validated",
     "reward": "tokens a sender earns on top of its stake when its proposal is validated",
+    "sensor_sigma_translation": "metres: the loop-closure sensor's nominal translation std",
+    "sensor_sigma_rotation": "radians: the loop-closure sensor's nominal rotation std",
+    "covariance_ratio": "a covariance's stds must lie within nominal / R .. nominal * R; 0 off",
+    "max_condition": "largest condition number of a covariance's correlation matrix",
+    "negative_evidence": "1: failed cycles are evidence (disputes, refutations, flags); "
+    "0: the thesis's rules",
+    "dispute_min_failures": "failed mutual pairs before two robots dispute each other",
+    "flag_min_accusers": "credible robots disputing a sender before it is flagged",
+    "refute_witnesses": "distinct third parties of conclusive failed triangles that refute",
+    "strike_limit": "refuted proposals that flag their sender",
 }
 """Help of each ``ContractParams`` field's flag (``contract replay``, ``genesis``)."""
+
+
+def contract_param_type(name: str) -> type:
+    """The command-line type of ``ContractParams`` field ``name`` (booleans as 0 / 1)."""
+    value = getattr(ContractParams(), name)
+    return int if isinstance(value, (bool, int)) else float
 
 
 def add_contract_param_flags(parser: argparse.ArgumentParser) -> None:
     """Add one flag per contract parameter, defaulting to ``ContractParams()``."""
     d = ContractParams()
-    h = CONTRACT_PARAM_HELP
-    parser.add_argument(
-        "--security-threshold",
-        type=int,
-        default=d.security_threshold,
-        help=h["security_threshold"] + " (default %(default)s)",
-    )
-    parser.add_argument(
-        "--translation-tolerance",
-        type=float,
-        default=d.translation_tolerance,
-        help=h["translation_tolerance"] + " (default %(default)s)",
-    )
-    parser.add_argument(
-        "--rotation-tolerance",
-        type=float,
-        default=d.rotation_tolerance,
-        help=h["rotation_tolerance"] + " (default %(default)s)",
-    )
-    parser.add_argument(
-        "--chi2-threshold",
-        type=float,
-        default=d.chi2_threshold,
-        help=h["chi2_threshold"] + " (default %(default).2f)",
-    )
-    for name in ("initial_balance", "stake", "reward"):
+    for f in fields(ContractParams):
+        default = getattr(d, f.name)
         parser.add_argument(
-            "--" + name.replace("_", "-"),
-            type=int,
-            default=getattr(d, name),
-            help=h[name] + " (default %(default)s)",
+            "--" + f.name.replace("_", "-"),
+            type=contract_param_type(f.name),
+            default=int(default) if isinstance(default, bool) else default,
+            help=CONTRACT_PARAM_HELP[f.name] + f" (default {default:g})",
         )
 
 
 def contract_params_from_args(args: argparse.Namespace) -> ContractParams:
     """Build ``ContractParams`` from the flags of ``add_contract_param_flags``."""
+    return contract_params_from_values(
+        {f.name: getattr(args, f.name) for f in fields(ContractParams)}
+    )
+
+
+def contract_params_from_values(values: dict[str, Any]) -> ContractParams:
+    """``ContractParams(**values)`` with booleans given as 0 / 1; ``CliError`` if invalid."""
+    values = dict(values)
+    flag = values.get("negative_evidence")
+    if flag is not None:
+        if flag not in (0, 1):
+            raise CliError("invalid contract parameter: negative_evidence must be 0 or 1")
+        values["negative_evidence"] = bool(flag)
     try:
-        return ContractParams(
-            security_threshold=args.security_threshold,
-            translation_tolerance=args.translation_tolerance,
-            rotation_tolerance=args.rotation_tolerance,
-            chi2_threshold=args.chi2_threshold,
-            initial_balance=args.initial_balance,
-            stake=args.stake,
-            reward=args.reward,
-        )
+        return ContractParams(**values)
     except ContractError as exc:
         raise CliError(f"invalid contract parameter: {exc}") from exc
 

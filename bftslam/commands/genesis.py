@@ -8,9 +8,13 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from bftslam.commands.contract import CONTRACT_PARAM_HELP
+from bftslam.commands.contract import (
+    CONTRACT_PARAM_HELP,
+    contract_param_type,
+    contract_params_from_values,
+)
 from bftslam.errors import CliError
-from contracts import ContractError, ContractParams
+from contracts import ContractParams
 from node import crypto
 from node.errors import GenesisError, KeyFileError
 from node.genesis import Genesis, save_genesis
@@ -63,7 +67,7 @@ def register(subparsers: Any) -> None:
     group = p.add_argument_group("contract parameters")
     defaults = ContractParams()
     for f in fields(ContractParams):
-        kind = int if f.type in (int, "int") else float
+        kind = contract_param_type(f.name)
         group.add_argument(
             "--" + f.name.replace("_", "-"),
             type=kind,
@@ -81,10 +85,7 @@ def _contract_params(args: argparse.Namespace) -> ContractParams:
         for f in fields(ContractParams)
         if getattr(args, "cp_" + f.name) is not None
     }
-    try:
-        return ContractParams(**values)
-    except ContractError as exc:
-        raise CliError(f"contract parameters: {exc}") from exc
+    return contract_params_from_values(values)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -44,7 +44,8 @@ class LocalMap:
         """The loop closures ``mode`` (default: this node's) lets into its map.
 
         ``secured``: validated by the contract on the canonical chain. ``unsecured`` and ``gnc``:
-        every proposal the node knows (on chain and not refused, or in the mempool).
+        every proposal the node knows (on chain and not refused, or refused only by the
+        contract's negative evidence, or in the mempool).
         """
         ctx = self._ctx
         contract = ctx.ledger.state.contract
@@ -53,7 +54,7 @@ class LocalMap:
         seen = set()
         out = []
         for r in contract.records:
-            if r.status is not Status.REFUSED and r.proposal.edge_key not in seen:
+            if r.measured and r.proposal.edge_key not in seen:
                 seen.add(r.proposal.edge_key)
                 out.append(r.proposal)
         for tx in ctx.ledger.mempool_transactions():

@@ -11,7 +11,7 @@ import math
 import pytest
 from attack_harness import Swarm
 
-from contracts import Status
+from contracts import ContractParams, LoopClosureContract, Status
 from contracts.se2 import se2_between
 from node.attacks import Collude, parse_attack
 
@@ -118,13 +118,10 @@ def test_the_same_group_with_inconsistent_offsets_validates_nothing() -> None:
     assert [r.security_level for r in swarm.records()] == [0, 0, 0]
 
 
-def test_in_a_dense_swarm_honest_witnesses_lift_two_colluders_past_threshold_2() -> None:
-    """The weakness the formula predicts, in the simulated swarm: robots meeting at the same
-    scenes keep witnessing the anchor, so the anchor's distorted closures to its partner reach
-    level 3 (two colluders, two honest witnesses) and pass a threshold of 2."""
+def dense_collusion(contract: ContractParams) -> tuple[list, LoopClosureContract]:
+    """Two colluders (6, 7; 6 the anchor) in a dense 8-robot swarm, 600 s."""
     from bftslam.inprocess import run_in_process
     from bftslam.run_config import RunConfig
-    from contracts import ContractParams
     from simulator.scenario import default_scenario
 
     scenario = default_scenario().with_overrides(comm_range=100.0, duration_s=600.0)
@@ -134,18 +131,40 @@ def test_in_a_dense_swarm_honest_witnesses_lift_two_colluders_past_threshold_2()
         attack="collude:2@6,7",
         seed=3,
         node_overrides={"pgo_interval_s": 1e9},
-        contract=ContractParams(security_threshold=2),
+        contract=contract,
     )
     result = run_in_process(spec)
     truth = result.simulation.keyframe_ground_truth
     distorted = []
-    for r in result.nodes[0].ledger.state.contract.records:
+    observer = result.nodes[0].ledger.state.contract
+    for r in observer.records:
         p = r.proposal
         t = se2_between(truth[p.sender][p.sender_keyframe], truth[p.receiver][p.receiver_keyframe])
         if r.status is Status.VALIDATED and math.dist(t[:2], p.transform[:2]) > 1.0:
             distorted.append(r)
+    return distorted, observer
+
+
+def test_in_a_dense_swarm_honest_witnesses_lift_two_colluders_past_threshold_2() -> None:
+    """The weakness the formula predicts, under the thesis's rules: robots meeting at the same
+    scenes keep witnessing the anchor, so the anchor's distorted closures to its partner reach
+    level 3 (two colluders, two honest witnesses) and pass a threshold of 2."""
+    distorted, _ = dense_collusion(ContractParams.thesis(security_threshold=2))
     assert distorted
     for r in distorted:
         assert (r.proposal.sender, r.proposal.receiver) == (6, 7)  # anchor -> shifted partner
         assert r.security_level >= 2
         assert all(s - {6, 7} for s in r.robot_sets)  # every triangle has an honest witness
+
+
+@pytest.mark.parametrize("threshold", [1, 2])
+def test_negative_evidence_flags_the_shifted_colluder_in_a_dense_swarm(threshold: int) -> None:
+    """With negative evidence (the default) the honest robots' mutual measurements of the
+    shifted colluder dispute it: nothing distorted validates, and no honest robot is flagged
+    (in 600 s the shifted one may not yet have three credible accusers)."""
+    distorted, contract = dense_collusion(ContractParams(security_threshold=threshold))
+    assert distorted == []
+    assert set(contract.flagged_senders()) <= {7}
+    assert any(r.disputed for r in contract.records if r.proposal.sender == 7)
+    honest = [r for r in contract.records if r.proposal.sender < 6]
+    assert not any(r.status is Status.REFUSED for r in honest)

@@ -53,8 +53,9 @@ def reproposes_a_broke_edge(contract: LoopClosureContract) -> bool:
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(params_strategy, proposal_stream(), st.booleans())
-def test_batch_matches_propose(params, stream, wide_rotation):
+@given(params_strategy, proposal_stream(), st.booleans(), st.booleans())
+def test_batch_matches_propose(params, stream, wide_rotation, evidence):
+    params = replace(params, negative_evidence=evidence)
     if wide_rotation and stream:  # one transform outside [-pi, pi], same rotation
         x, y, t = stream[0].transform
         stream = [replace(stream[0], transform=(x, y, t + 2 * math.pi)), *stream[1:]]
@@ -62,7 +63,7 @@ def test_batch_matches_propose(params, stream, wide_rotation):
     outcome = evaluate_stream(stream, params, ROBOTS)
     if outcome is None:
         event("fallback")
-        assert reproposes_a_broke_edge(contract)
+        assert not evidence and reproposes_a_broke_edge(contract)
         return
     event(f"triangles: {min(len(contract.triangles), 3)}")
     event(f"broke: {any(r.reason is RefusalReason.INSUFFICIENT_BALANCE for r in contract.records)}")
@@ -90,7 +91,9 @@ def test_reproposal_of_an_edge_refused_for_balance_falls_back(tmp_path, capsys):
     first = measure(rng, "s", 1, 2, poses)
     broke = measure(rng, "t", 1, 3, poses)
     stream = [first, broke, measure(rng, "s", 2, 3, poses), measure(rng, "s", 3, 1, poses), broke]
-    params = ContractParams(initial_balance=1)
+    # The thesis's rules: with negative evidence the bookkeeping is the contract's own and
+    # there is no fallback (test_batch_with_evidence_has_no_fallback).
+    params = ContractParams.thesis(initial_balance=1)
     contract = sequential(stream, params, [1, 2, 3])
     assert contract.records[1].reason is RefusalReason.INSUFFICIENT_BALANCE
     assert contract.records[4].status is Status.PENDING
@@ -99,6 +102,7 @@ def test_reproposal_of_an_edge_refused_for_balance_falls_back(tmp_path, capsys):
     path = tmp_path / "p.jsonl"
     path.write_text("".join(json.dumps(p.to_dict()) + "\n" for p in stream))
     args = ["contract", "replay", str(path), "--initial-balance", "1"]
+    args += ["--negative-evidence", "0", "--covariance-ratio", "0"]
     assert main([*args, "--engine", "auto"]) == 0
     auto = capsys.readouterr().out
     assert main([*args, "--engine", "sequential"]) == 0

@@ -73,6 +73,9 @@ params_strategy = st.builds(
     stake=st.integers(0, 2),
     reward=st.integers(0, 2),
     chi2_threshold=st.sampled_from([0.0, 21.108]),
+    # The reference is the thesis's contract: no negative evidence (tests/contracts/
+    # test_contract_evidence.py holds the evidence rules).
+    negative_evidence=st.just(False),
 )
 
 
