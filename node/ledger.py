@@ -139,11 +139,16 @@ class Ledger:
         max_twins: int = 2,
         max_equivocations: int = 256,
         max_capped: int = 64,
+        orphan_ttl_ms: int = 120_000,
     ) -> None:
         self.genesis = genesis
         self.state_cache_size = state_cache_size
         self.max_mempool = max_mempool
         self.max_orphans = max_orphans
+        self.max_orphans_per_signer = max(1, max_orphans // genesis.n)
+        """Orphans one signer's blocks may hold in the pool (its fair share)."""
+        self.orphan_ttl_ms = orphan_ttl_ms
+        """Local time an orphan waits for its parent before it is dropped (``expired_orphans``)."""
         self.max_nonce_ahead = max_nonce_ahead
         self.max_per_sender = max_nonce_ahead + 1 if max_per_sender is None else max_per_sender
         """Mempool slots of one sender (default: its whole nonce window)."""
@@ -178,6 +183,10 @@ class Ledger:
         self.expired_txs = 0
         self._orphans: dict[bytes, dict[bytes, Block]] = {}
         self._orphan_count = 0
+        self._orphan_meta: dict[bytes, tuple[int, int]] = {}
+        """Pooled orphan hash -> (local time pooled, signer)."""
+        self._orphans_by_signer: dict[int, int] = {}
+        self.expired_orphans = 0
         self._by_signer_height: dict[tuple[int, int], bytes] = {}
         self._equivocation_keys: set[tuple[int, int, bytes, bytes]] = set()
         self.equivocations: list[Equivocation] = []
@@ -380,6 +389,8 @@ class Ledger:
         h = block.hash
         if h in self._nodes:
             return ImportResult(KNOWN, h, block.height)
+        if self._orphan_count:
+            self._expire_orphans(now_ms)
         pooled = self._orphans.get(block.header.parent_hash)
         if pooled is not None and h in pooled:
             return ImportResult(ORPHAN, h, block.height)
@@ -398,7 +409,7 @@ class Ledger:
             held = self._connect_capped(block.header.parent_hash, now_ms)
             parent = self._nodes.get(block.header.parent_hash)
         if parent is None:
-            return self._pool_orphan(block)
+            return self._pool_orphan(block, now_ms)
         result = self._connect(block, parent, now_ms)
         if not result.accepted:
             return result
@@ -437,14 +448,47 @@ class Ledger:
         if block.computed_tx_root() != block.header.tx_root:
             raise InvalidBlock("bad_tx_root")
 
-    def _pool_orphan(self, block: Block) -> ImportResult:
+    def _pool_orphan(self, block: Block, now_ms: int) -> ImportResult:
+        signer = block.header.signer
+        reason = None
         if self._orphan_count >= self.max_orphans:
             reason = "orphan_pool_full"
+        elif self._orphans_by_signer.get(signer, 0) >= self.max_orphans_per_signer:
+            reason = "orphan_quota"
+        if reason is not None:
             self.rejected_blocks[reason] = self.rejected_blocks.get(reason, 0) + 1
             return ImportResult(ORPHAN, block.hash, block.height, reason)
         self._orphans.setdefault(block.header.parent_hash, {})[block.hash] = block
         self._orphan_count += 1
+        self._orphan_meta[block.hash] = (now_ms, signer)
+        self._orphans_by_signer[signer] = self._orphans_by_signer.get(signer, 0) + 1
         return ImportResult(ORPHAN, block.hash, block.height)
+
+    def _unpool(self, block_hash: bytes) -> None:
+        """Forget the pool's bookkeeping of an orphan leaving it."""
+        _, signer = self._orphan_meta.pop(block_hash)
+        self._orphan_count -= 1
+        left = self._orphans_by_signer[signer] - 1
+        if left:
+            self._orphans_by_signer[signer] = left
+        else:
+            del self._orphans_by_signer[signer]
+
+    def _expire_orphans(self, now_ms: int) -> None:
+        """Drop the orphans that waited longer than ``orphan_ttl_ms``."""
+        deadline = now_ms - self.orphan_ttl_ms
+        for parent_hash in [
+            p
+            for p, w in self._orphans.items()
+            if any(self._orphan_meta[h][0] < deadline for h in w)
+        ]:
+            waiting = self._orphans[parent_hash]
+            for h in [h for h in waiting if self._orphan_meta[h][0] < deadline]:
+                del waiting[h]
+                self._unpool(h)
+                self.expired_orphans += 1
+            if not waiting:
+                del self._orphans[parent_hash]
 
     def _connect_orphans(self, parent_hash: bytes, now_ms: int) -> tuple[ImportResult, ...]:
         results: list[ImportResult] = []
@@ -454,7 +498,8 @@ class Ledger:
             waiting = self._orphans.pop(ph, None)
             if not waiting:
                 continue
-            self._orphan_count -= len(waiting)
+            for bh in waiting:
+                self._unpool(bh)
             for bh in sorted(waiting):
                 child = waiting[bh]
                 res = self._connect(child, self._nodes[ph], now_ms)

@@ -193,10 +193,20 @@ class SyncRequest:
 
 
 def encode_sync_reply(blocks: tuple[Block, ...] | list[Block]) -> bytes:
-    """``SyncReply`` bytes for ``blocks`` (ascending heights)."""
-    w = Writer().u8(MAGIC_SYNC_REPLY).u8(WIRE_VERSION).u16(len(blocks))
+    """``SyncReply`` bytes for the longest prefix of ``blocks`` (ascending heights) that the
+    requester accepts (``MAX_SYNC_REPLY_BYTES``); it asks again from there."""
+    limit = MAX_SYNC_REPLY_BYTES
+    size = 2 + 2
+    encoded = []
     for block in blocks:
-        w.bytes_(block.encode(), MAX_SYNC_REPLY_BYTES)
+        data = block.encode()
+        if size + 4 + len(data) > limit:
+            break
+        size += 4 + len(data)
+        encoded.append(data)
+    w = Writer().u8(MAGIC_SYNC_REPLY).u8(WIRE_VERSION).u16(len(encoded))
+    for data in encoded:
+        w.bytes_(data, limit)
     return w.getvalue()
 
 

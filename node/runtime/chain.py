@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from node.block import Block
-from node.errors import DecodeError
+from node.errors import DecodeError, StoreError
 from node.ledger import INVALID, KNOWN, ORPHAN
 from node.mapping.pose_graph import PoseGraph
 from node.runtime.context import NodeContext
@@ -97,9 +97,9 @@ class ChainGossip:
             connected_block = ledger.block(connected.block_hash)
             if connected.accepted and connected.status != KNOWN and connected_block is not None:
                 accepted.append(connected_block)
-        for b in accepted:
-            if ctx.store is not None:
-                ctx.store.put_block(b)
+        if ctx.store is not None:
+            for b in accepted:
+                self._persist(b)
         # A reorg may also come from the pooled orphans this block connected.
         for outcome in (result, *result.connected):
             if outcome.status == "reorg":
@@ -113,6 +113,24 @@ class ChainGossip:
             for b in accepted:
                 ctx.publish("block", b.encode())
         return True
+
+    def _persist(self, block: Block) -> None:
+        """Store ``block`` after any ancestor a failed write left out, oldest first, so the
+        store never holds a block without its parent (it loads after any failed write). A
+        failed write is counted (``store:put_block``); the next block retries it."""
+        ctx = self._ctx
+        store = ctx.store
+        assert store is not None
+        missing = [block]
+        parent = ctx.ledger.block(block.header.parent_hash)
+        while parent is not None and parent.height > 0 and not store.has_block(parent.hash):
+            missing.append(parent)
+            parent = ctx.ledger.block(parent.header.parent_hash)
+        try:
+            for b in reversed(missing):
+                store.put_block(b)
+        except StoreError as exc:
+            ctx.drop("store:put_block", str(exc))
 
     def handle_head(self, source: int, payload: bytes) -> HeadAnnouncement | None:
         """A peer's head announcement: sync when its chain wins the fork choice. Returns the

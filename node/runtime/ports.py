@@ -49,6 +49,10 @@ class NodeStore(Protocol):
         """Store an accepted block."""
         ...
 
+    def has_block(self, block_hash: bytes) -> bool:
+        """True when the store holds ``block_hash``."""
+        ...
+
     def put_chunk(self, owner: int, first_keyframe: int, data: bytes) -> None:
         """Store a signed pose-graph chunk (idempotent)."""
         ...

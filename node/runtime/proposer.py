@@ -5,7 +5,8 @@ scheduler (``produce_block`` each tick; ``OwnBacklog.retry``). Outputs: signed p
 transactions with consecutive nonces, admitted to our mempool and published on
 ``robot/<us>/tx``; our PoA blocks when our turn is due, imported and published on
 ``robot/<us>/block``; the mempool persisted (``NodeStore.save_mempool``) after every own
-proposal, so nothing we measured is lost across kill -9.
+proposal and before it is gossiped, so nothing we measured is lost across kill -9 and nothing
+we sent is unknown to us after a restart.
 
 A Byzantine node's attack (``NodeConfig.attack``, ``node.attacks``) runs here, where real
 malicious firmware would: it may distort a proposal, inject proposals or raw payloads after a
@@ -47,6 +48,8 @@ class OwnBacklog:
     def __init__(self, ctx: NodeContext) -> None:
         self._ctx = ctx
         self.pending: deque[Transaction] = deque()
+        self._unsent: list[Transaction] = []
+        """Own transactions admitted but not yet persisted, so not yet gossiped."""
 
     def load(self, store: NodeStore) -> None:
         """Admit the stored mempool at start-up; own transactions it cannot take wait here."""
@@ -59,7 +62,8 @@ class OwnBacklog:
         self.pending.extend(sorted(backlog, key=lambda tx: tx.nonce))
 
     def drain(self) -> bool:
-        """Admit and gossip backlogged own transactions while the ledger takes them."""
+        """Admit backlogged own transactions while the ledger takes them (gossiped by the next
+        ``save_mempool``)."""
         ctx = self._ctx
         moved = False
         backlog = self.pending
@@ -71,7 +75,7 @@ class OwnBacklog:
             backlog.popleft()
             moved = True
             if verdict == "accepted":
-                ctx.publish("tx", tx.encode())
+                self._unsent.append(tx)
             elif verdict != "duplicate":
                 ctx.drop(f"own_tx:{verdict}")
         return moved
@@ -81,11 +85,21 @@ class OwnBacklog:
         if self.pending and self.drain():
             self.save_mempool()
 
+    def admitted(self, tx: Transaction) -> None:
+        """Our ``tx`` entered the mempool: gossip it once it is persisted."""
+        self._unsent.append(tx)
+
     def save_mempool(self) -> None:
-        """Persist the mempool and our backlog (own transactions survive a kill -9)."""
+        """Persist the mempool and our backlog (own transactions survive a kill -9), then
+        gossip the own transactions admitted since: nothing leaves that a restart would lose.
+        A failed write (``StoreError``) sends nothing; the next save sends them."""
         ctx = self._ctx
         if ctx.store is not None:
             ctx.store.save_mempool([*ctx.ledger.mempool_transactions(), *self.pending])
+        unsent, self._unsent = self._unsent, []
+        for tx in unsent:
+            if ctx.ledger.in_mempool(tx.tx_id):
+                ctx.publish("tx", tx.encode())
 
 
 class Proposer:
@@ -121,7 +135,6 @@ class Proposer:
         tx = self._submit(proposal)
         if tx is None:
             return
-        self._backlog.save_mempool()
         attack = self._ctx.config.attack
         if attack is not None:
             self._inject(attack.after_transaction(tx, self.attack_context()))
@@ -157,12 +170,12 @@ class Proposer:
             tx = make_evidence_tx(ctx.genesis, ctx.seed, ctx.robot, self.nonce, evidence)
             if self._submit_tx(tx) is not None:
                 ctx.counters["evidence_reported"] += 1
-                self._backlog.save_mempool()
 
     def _submit_tx(self, tx: Transaction) -> Transaction | None:
-        """Admit our ``tx`` (signed with ``self.nonce``) and gossip it (not persisted); it
-        waits in the backlog behind earlier own transactions or while the mempool refuses it
-        as "not yet" (``BACKLOG_VERDICTS``)."""
+        """Admit our ``tx`` (signed with ``self.nonce``), persist the mempool, then gossip it;
+        it waits in the backlog behind earlier own transactions or while the mempool refuses
+        it as "not yet" (``BACKLOG_VERDICTS``). ``StoreError`` when the write fails: the
+        transaction is kept (its nonce used) and goes out with the next successful write."""
         ctx, backlog = self._ctx, self._backlog
         if backlog.pending or (verdict := ctx.ledger.add_transaction(tx)) in BACKLOG_VERDICTS:
             if len(backlog.pending) >= MAX_BACKLOG:
@@ -174,8 +187,9 @@ class Proposer:
             ctx.drop(f"own_tx:{verdict}")
             return None
         else:
-            ctx.publish("tx", tx.encode())
+            backlog.admitted(tx)
         self.nonce += 1
+        backlog.save_mempool()
         return tx
 
     def produce_block(self) -> None:
@@ -224,8 +238,6 @@ class Proposer:
         """Sign and send an attack's proposals, publish its raw payloads."""
         for proposal in injection.proposals:
             self._submit(proposal)
-        if injection.proposals:
-            self._backlog.save_mempool()
         for topic, payload in injection.payloads:
             self._ctx.publish(topic, payload)
 

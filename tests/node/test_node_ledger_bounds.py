@@ -10,6 +10,7 @@ from __future__ import annotations
 import pytest
 from node_scenarios import FAR, forge, genesis4, produce, tx
 
+from node import wire
 from node.block import Block
 from node.ledger import Ledger
 from node.transaction import Transaction
@@ -125,3 +126,68 @@ def test_checkpoints_keep_state_roots(long_chain: Ledger) -> None:
         assert block is not None
         state = ledger.state_at(block.hash)
         assert state is not None and state.state_root() == block.header.state_root
+
+
+# -- orphans and sync replies ---------------------------------------------------------------------
+
+
+def test_orphans_expire() -> None:
+    """Old main kept pooled orphans forever: a full pool then refused every honest orphan."""
+    source = Ledger(G)
+    b1 = produce(source)
+    b2 = produce(source)
+    ledger = Ledger(G, orphan_ttl_ms=60_000)
+    assert ledger.import_block(b2, 1_000).status == "orphan"
+    assert ledger.orphan_count == 1
+    ledger.import_block(b1, 61_000)  # within the TTL: b2 connects
+    assert ledger.head.hash == b2.hash
+    late = Ledger(G, orphan_ttl_ms=60_000)
+    assert late.import_block(b2, 1_000).status == "orphan"
+    other = produce(Ledger(G), signer=0, import_it=False)  # any later import expires it
+    late.import_block(other, 61_001)
+    assert late.orphan_count == 0 and late.expired_orphans == 1
+    assert late.import_block(b1, 61_002).status in ("extended", "reorg")
+    assert late.block(b2.hash) is None
+
+
+def test_orphans_per_signer_are_capped() -> None:
+    """One signer's orphans (any parent it likes) cannot fill the pool for the others."""
+    ledger = Ledger(G, max_orphans=8)
+    junk = [
+        forge(produce(Ledger(G), import_it=False), 1, parent_hash=bytes([i]) * 32)
+        for i in range(1, 9)
+    ]
+    verdicts = [ledger.import_block(b, FAR).reason for b in junk]
+    assert verdicts.count("orphan_quota") == 8 - ledger.max_orphans_per_signer
+    honest = produce(produce_chain(2), import_it=False)
+    assert ledger.import_block(honest, FAR).status == "orphan"
+    assert ledger.import_block(honest, FAR).reason is None
+
+
+def produce_chain(n: int) -> Ledger:
+    ledger = Ledger(G)
+    for _ in range(n):
+        produce(ledger)
+    return ledger
+
+
+def test_a_sync_reply_fits_what_the_requester_accepts(
+    long_chain: Ledger, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Replies reached 17 MiB while the requester refuses more than 8 MiB: a lagging node could
+    never sync that range. Here the requester's limit is a few blocks."""
+    monkeypatch.setattr(wire, "MAX_SYNC_REPLY_BYTES", 4_000)
+    follower = Ledger(G)
+    truncated = 0
+    for _ in range(200):
+        blocks = long_chain.blocks_after_locator(follower.locator(), wire.MAX_SYNC_BLOCKS)
+        if not blocks:
+            break
+        payload = wire.encode_sync_reply(blocks)
+        assert len(payload) <= 4_000
+        got = wire.decode_sync_reply(payload, G.max_block_txs, G.max_tx_bytes)
+        assert 0 < len(got) <= len(blocks)
+        truncated += len(got) < len(blocks)
+        follower.import_blocks(got, FAR)
+    assert follower.head.hash == long_chain.head.hash
+    assert truncated > 0
