@@ -27,6 +27,11 @@ from node.wire import MAX_CHUNK_KEYFRAMES, OdometryEntry, PoseGraphChunk
 
 log = logging.getLogger("bftslam.node")
 
+MAX_KEYFRAME_GAP = 4096
+"""Keyframes our sensor may skip beyond the end of our chain (about four hours of keyframes
+missed while down); a keyframe further ahead is refused (``sensor:keyframe_gap``), so a bridge
+never writes more than this many rows."""
+
 KEYFRAME_LOG_TAG = "keyframes:log"
 """Tag of our requests to the sensor's keyframe log (``NodeRuntime.handle_reply`` routes
 replies whose tag starts with ``keyframes``)."""
@@ -59,6 +64,9 @@ class OwnOdometry:
             ctx.drop("sensor:wrong_robot")
             return
         if msg.keyframe == 0:
+            return
+        if msg.keyframe - self._pose_graph.num_keyframes(ctx.robot) > MAX_KEYFRAME_GAP:
+            ctx.drop("sensor:keyframe_gap", f"keyframe {msg.keyframe}")
             return
         gap = msg.keyframe > 1 and msg.keyframe - 1 not in self.own.entries
         entry: OdometryEntry = (msg.odometry, msg.covariance)
