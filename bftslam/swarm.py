@@ -25,7 +25,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
@@ -37,6 +37,7 @@ from bftslam.run_config import RunConfig
 from bftslam.swarm_faults import FaultRunner, load_fault_schedule
 from node import crypto
 from node.attacks import AttackError
+from node.documents import RunInfo
 from node.errors import NodeError
 from node.genesis import save_genesis
 from node.keys import Keys
@@ -116,22 +117,20 @@ class SwarmOptions:
             ),
         )
 
-    def run_metadata(self, wall_start: float) -> dict[str, Any]:
-        """The ``run`` message the recorder, dashboard and ``evaluate`` read."""
+    def run_metadata(self, wall_start: float) -> RunInfo:
+        """The ``run`` document the recorder, dashboard and ``evaluate`` read."""
         byzantine = self.byzantine_ids()
-        return {
-            "type": "run",
-            "v": 1,
-            "swarm": self.swarm,
-            "robots": self.robots,
-            "byzantine": list(byzantine),
-            "attack": self.attack if byzantine else None,
-            "mode": self.mode,
-            "duration_s": self.duration,
-            "seed": self.seed,
-            "speed": self.speed,
-            "wall_start": wall_start,
-        }
+        return RunInfo(
+            swarm=self.swarm,
+            robots=self.robots,
+            byzantine=byzantine,
+            attack=self.attack if byzantine else None,
+            mode=self.mode,
+            duration_s=self.duration,
+            seed=self.seed,
+            speed=self.speed,
+            wall_start=wall_start,
+        )
 
 
 def port_free(port: int) -> bool:
@@ -455,8 +454,8 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             raise SwarmError("the recorder did not subscribe in time (see logs/recorder.log)")
         run_meta = opts.run_metadata(wall_start)
         if schedule is not None:
-            run_meta["faults"] = {"schedule": schedule.describe(), "injected": []}
-        transport.publish(run_key, json.dumps(run_meta).encode())
+            run_meta = replace(run_meta, faults={"schedule": schedule.describe(), "injected": []})
+        transport.publish(run_key, json.dumps(run_meta.to_json()).encode())
         sim = supervisor.start(
             "simulator",
             [
@@ -502,7 +501,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                         # Late joiners (a dashboard opened mid-run) learn the run this way;
                         # readers keep the last copy.
                         next_run_info = time.monotonic() + RUN_INFO_PERIOD_S
-                        transport.publish(run_key, json.dumps(run_meta).encode())
+                        transport.publish(run_key, json.dumps(run_meta.to_json()).encode())
                     heights = [
                         s.get("head", {}).get("height", 0) for s in watcher.statuses.values()
                     ]
@@ -525,8 +524,10 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             supervisor.stop("simulator", "SIGINT")
         sim_wall = time.monotonic() - sim_wall_start
         if faults is not None and schedule is not None:
-            run_meta["faults"] = {"schedule": schedule.describe(), "injected": faults.injected}
-            transport.publish(run_key, json.dumps(run_meta).encode())
+            run_meta = replace(
+                run_meta, faults={"schedule": schedule.describe(), "injected": faults.injected}
+            )
+            transport.publish(run_key, json.dumps(run_meta.to_json()).encode())
         transport.publish(
             keys.swarm_topic("control"),
             json.dumps(
@@ -580,4 +581,4 @@ def _evaluate(opts: SwarmOptions, interrupted: bool) -> dict[str, Any]:
     summary = evaluation.summary
     console.print(("[yellow]interrupted run[/] " if interrupted else "") + headline(summary))
     console.print(f"results in {opts.out / 'evaluation'} (summary.json, tum/, graph.g2o, PNGs)")
-    return summary
+    return summary.to_json()

@@ -1,89 +1,23 @@
-"""Pydantic models of the documents the dashboard reads (validated when ingested).
+"""Pydantic models of the JSON views of blocks and transactions the dashboard serves.
 
-Shapes follow ``node.runtime.NodeRuntime.status_json`` (``status``), ``NodeRuntime._run_pgo``
-(``estimate``) and ``node.wire.block_to_json`` / ``transaction_to_json`` (blocks and
-transactions). Unknown extra fields are kept (``extra="allow"``) so newer nodes still show.
+Shapes follow ``node.wire.block_to_json`` / ``transaction_to_json``. The status and estimate
+documents are ``node.documents.NodeStatus`` and ``Estimate`` (their one parser). Unknown extra
+fields are kept (``extra="allow"``) so newer nodes still show.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-LoopClosureStatus = Literal["pending", "validated", "refused"]
+from node.documents import LoopClosureStatus
+
+__all__ = ["BlockDoc", "LoopClosureStatus", "TxDoc"]
 
 
 class _Doc(BaseModel):
     model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
-
-
-class Head(_Doc):
-    """A chain head."""
-
-    height: int = Field(ge=0)
-    hash: str
-    total_difficulty: int = Field(ge=0)
-
-
-class LoopClosureDoc(_Doc):
-    """One contract record of a full status."""
-
-    index: int
-    scene: str
-    sender: int
-    sender_keyframe: int
-    receiver: int
-    receiver_keyframe: int
-    transform: list[float]
-    status: LoopClosureStatus
-    security_level: int
-    reason: str | None = None
-    robot_sets: list[list[int]] = []
-    tx_id: str
-    block_height: int | None = None
-    validated_height: int | None = None
-    validated_t: float | None = None
-
-
-class StatusDoc(_Doc):
-    """A node's status (``robot/<id>/status``)."""
-
-    type: Literal["status"]
-    v: int
-    robot: int
-    t: float
-    full: bool
-    final: bool = False
-    mode: str
-    attack: str | None = None
-    head: Head
-    state_root: str
-    balances: dict[int, int] = {}
-    reputation: dict[int, int] = {}
-    neighbours: list[int] = []
-    mempool: int = 0
-    counters: dict[str, int] = {}
-    pose_graph: dict[int, int] = {}
-    equivocations: int = 0
-    loop_closures: list[LoopClosureDoc] | None = None
-
-
-class EstimateDoc(_Doc):
-    """A node's optimised map (``robot/<id>/estimate``); ``poses[robot]`` holds
-    ``[keyframe, x, y, theta]`` rows."""
-
-    type: Literal["estimate"]
-    v: int
-    robot: int
-    t: float
-    mode: str
-    anchor: int
-    poses: dict[int, list[tuple[int, float, float, float]]]
-    included: list[int] = []
-    excluded: list[int] = []
-    loop_closures: list[list[float]] = []
-    final: bool = False
 
 
 class TxDoc(_Doc):

@@ -95,7 +95,7 @@ def _loop_closure_edges(
 ) -> tuple[list[MapLoopClosure], int]:
     """``gt``: ground truth in the shown frame (``None`` when the map is not aligned)."""
     full = snapshot.full_status
-    records = (full.loop_closures or []) if full is not None else []
+    records = (full.loop_closures or ()) if full is not None else ()
     estimate = snapshot.estimate
     used: set[tuple[int, ...]] = set()
     if estimate is not None:

@@ -49,9 +49,10 @@ from typing import Any, Literal, TypeVar
 from pydantic import BaseModel, ValidationError
 
 from dashboard.canonical import MAX_CHAIN_BLOCKS, BrokenReply, CanonicalChain
-from dashboard.documents import BlockDoc, EstimateDoc, StatusDoc, TxDoc
+from dashboard.documents import BlockDoc, TxDoc
 from dashboard.forks import Fork, ForkLog
 from node.block import Block
+from node.documents import Estimate, NodeStatus, RunInfo
 from node.errors import DecodeError
 from node.keys import ROOT, Keys
 from node.messages import (
@@ -80,6 +81,7 @@ MAX_SCENE_OBSERVATIONS = 32
 Pose = tuple[float, float, float]
 BlockSource = Literal["chain", "gossip"]
 _M = TypeVar("_M", bound=BaseModel)
+_D = TypeVar("_D", NodeStatus, Estimate, RunInfo)
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,9 +127,9 @@ class SyncTarget:
 
 @dataclass
 class _NodeView:
-    status: StatusDoc | None = None
-    full_status: StatusDoc | None = None
-    estimate: EstimateDoc | None = None
+    status: NodeStatus | None = None
+    full_status: NodeStatus | None = None
+    estimate: Estimate | None = None
     blocks: OrderedDict[str, BlockDoc] = field(default_factory=OrderedDict)
     by_height: dict[int, str] = field(default_factory=dict)
     tx_in_block: dict[str, str] = field(default_factory=dict)
@@ -144,9 +146,9 @@ class NodeSnapshot:
     """What the read model holds about one node (frozen documents, shared)."""
 
     robot: int
-    status: StatusDoc | None
-    full_status: StatusDoc | None
-    estimate: EstimateDoc | None
+    status: NodeStatus | None
+    full_status: NodeStatus | None
+    estimate: Estimate | None
     block_count: int
     last_sim_t: float | None
     last_wall: float | None
@@ -188,6 +190,13 @@ def _without_type(record: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k != "type"}
 
 
+def _document(kind: type[_D], data: object, reason: str) -> _D:
+    try:
+        return kind.from_json(data)
+    except DecodeError:
+        raise _Drop(reason) from None
+
+
 def _validate(model: type[_M], data: object, reason: str) -> _M:
     try:
         return model.model_validate(data)
@@ -213,7 +222,7 @@ class ReadModel:
         self._proximity: ProximityGraph | None = None
         self._positions: dict[int, Position] = {}
         self._gt_keyframes: dict[int, dict[int, Pose]] = {}
-        self._run: dict[str, Any] | None = None
+        self._run: RunInfo | None = None
         self._forks = ForkLog()
         self._scenes: dict[str, list[tuple[int, int]]] = {}
         self._sync_counts: Counter[str] = Counter()
@@ -351,11 +360,7 @@ class ReadModel:
             doc = record if record is not None else _json_object(payload or b"")
             if doc.get("type") != "run":
                 raise _Drop("wrong_type")
-            try:
-                json.dumps(doc, allow_nan=False)  # served as is: must stay valid JSON
-            except ValueError:
-                raise _Drop("bad_run") from None
-            self._run = doc
+            self._run = _document(RunInfo, doc, "bad_run")
         # control: nothing to show
 
     def _set_position(self, robot: int, pos: Position) -> None:
@@ -374,7 +379,7 @@ class ReadModel:
     ) -> float | None:
         """Handle a robot topic; return the message's simulated time when it has one."""
         if topic == "status":
-            status = _validate(StatusDoc, self._doc(payload, record), "bad_status")
+            status = _document(NodeStatus, self._doc(payload, record), "bad_status")
             if status.robot != robot:
                 raise _Drop("robot_mismatch")
             view = self._view(robot)
@@ -384,7 +389,7 @@ class ReadModel:
                 view.full_status = status
             return status.t
         if topic == "estimate":
-            estimate = _validate(EstimateDoc, self._doc(payload, record), "bad_estimate")
+            estimate = _document(Estimate, self._doc(payload, record), "bad_estimate")
             if estimate.robot != robot:
                 raise _Drop("robot_mismatch")
             self._view(robot).estimate = estimate
@@ -679,7 +684,7 @@ class ReadModel:
         with self._lock:
             return {r: dict(kfs) for r, kfs in self._gt_keyframes.items()}
 
-    def run(self) -> dict[str, Any] | None:
+    def run(self) -> RunInfo | None:
         """The run metadata, when published."""
         with self._lock:
             return self._run
@@ -688,9 +693,8 @@ class ReadModel:
         """Byzantine robots per the run metadata; without it (or without a list there), the
         nodes whose own status names an attack."""
         with self._lock:
-            ids = (self._run or {}).get("byzantine")
-            if isinstance(ids, list):
-                return frozenset(i for i in ids if isinstance(i, int) and not isinstance(i, bool))
+            if self._run is not None:
+                return frozenset(self._run.byzantine)
             return frozenset(
                 r for r, v in self._nodes.items() if v.status is not None and v.status.attack
             )

@@ -6,7 +6,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 
-from dashboard.documents import BlockDoc, Head, LoopClosureDoc, LoopClosureStatus, TxDoc
+from dashboard.documents import BlockDoc, LoopClosureStatus, TxDoc
+from node.documents import Head, LoopClosureRecord
 
 
 class _Out(BaseModel):
@@ -77,7 +78,7 @@ class LoopClosures(_Out):
     t: float | None
     status: LoopClosureStatus | None
     counts: dict[str, int]
-    items: list[LoopClosureDoc]
+    items: list[LoopClosureRecord]
 
 
 class ReputationEntry(_Out):

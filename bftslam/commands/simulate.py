@@ -22,6 +22,8 @@ from typing import Any
 from bftslam.commands.zenoh_flags import add_zenoh_flags, open_transport
 from bftslam.errors import CliError, RunFailure
 from bftslam.shutdown import stop_on_signals
+from node.documents import RunInfo
+from node.errors import DecodeError
 from node.keys import Keys
 from node.messages import encode_message
 from node.transport.zenoh_adapter import ZenohTransport
@@ -137,6 +139,10 @@ def read_run_info(path: str) -> dict[str, Any]:
         raise CliError(f"{path}: not a JSON document: {exc}") from exc
     if not isinstance(info, dict):
         raise CliError(f"{path}: the run info must be a JSON object")
+    try:
+        RunInfo.from_json({"type": RunInfo.TYPE, "v": RunInfo.VERSION, **info})
+    except DecodeError as exc:
+        raise CliError(f"{path}: not a run info: {exc}") from exc
     return info
 
 
@@ -160,21 +166,23 @@ def publish_run_info(
     args: argparse.Namespace,
 ) -> None:
     """Publish the run metadata, completed from our own flags, once someone listens."""
-    run = {
-        "type": "run",
-        "v": 1,
-        "swarm": keys.swarm,
-        "robots": scenario.n_robots,
-        "duration_s": None if args.forever else scenario.duration_s,
-        "seed": scenario.seed if args.seed is None else args.seed,
-        "speed": args.speed,
-        **info,
-        "wall_start": time.time(),
-    }
+    run = RunInfo.from_json(
+        {
+            "type": RunInfo.TYPE,
+            "v": RunInfo.VERSION,
+            "swarm": keys.swarm,
+            "robots": scenario.n_robots,
+            "duration_s": None if args.forever else scenario.duration_s,
+            "seed": scenario.seed if args.seed is None else args.seed,
+            "speed": args.speed,
+            **info,
+            "wall_start": time.time(),
+        }
+    )
     key = keys.swarm_topic("run")
     if not transport.wait_for_subscribers(key, 15.0):
         logging.getLogger("bftslam.simulator").warning("nobody records the run metadata")
-    transport.publish(key, json.dumps(run).encode())
+    transport.publish(key, json.dumps(run.to_json()).encode())
 
 
 def run(args: argparse.Namespace) -> int:

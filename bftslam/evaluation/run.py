@@ -2,15 +2,15 @@
 
 Inputs read from the recording (``runfiles.recording.read_run``), ``<p>`` = ``bftslam/<swarm>``:
 
-- ``<p>/run``: run metadata (``mode``, ``robots``, ``byzantine``, ``attack``, ``duration_s``,
-  ``seed``, ``wall_start``); the last one wins.
+- ``<p>/run``: run metadata (``node.documents.RunInfo``); the last one wins.
 - ``<p>/control``: the ``finish`` command carries the run's elapsed wall time ``wall_s``.
 - ``<p>/groundtruth``: ``GroundTruth`` messages with a keyframe give the true keyframe poses.
 - ``<p>/robot/<id>/sensor``: ``KeyframeMsg`` (odometry, for the g2o export) and
   ``LoopClosureMeasurement`` (measurement time ``t``, for the validation latency).
-- ``<p>/robot/<node>/estimate``: the node's last optimised map.
+- ``<p>/robot/<node>/estimate``: the node's last optimised map (``node.documents.Estimate``).
 - ``<p>/robot/<id>/status``: the evaluated node's last status with ``"full": true`` (loop
-  closures, reputation, balances) and every node's last status (chain agreement, counters).
+  closures, reputation, balances) and every node's last status (chain agreement, counters),
+  each a ``node.documents.NodeStatus``; one that does not parse is skipped and counted.
 - faults: when the run metadata has ``faults`` (``{"schedule": [...], "injected": [...]}``, from
   ``bftslam swarm``), every status (heads, validated loop closures) and every
   ``<p>/robot/<id>/block`` feed a ``FaultTimeline`` and the summary gets its ``faults`` section
@@ -24,7 +24,6 @@ message names the topic.
 
 from __future__ import annotations
 
-import math
 import re
 import statistics
 from collections import Counter
@@ -38,11 +37,21 @@ from mcap.exceptions import McapError
 from bftslam.evaluation.faults import FaultTimeline
 from contracts.se2 import Pose2, wrap_angle
 from node import messages
+from node.documents import Estimate, LoopClosureRecord, NodeStatus, RunInfo
 from node.errors import DecodeError
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
-from runfiles.ape import ApeResult, align_poses, ape
+from runfiles.ape import ApeResult, ApeStats, align_poses, ape
 from runfiles.export import write_g2o, write_json, write_tum
 from runfiles.recording import read_run
+from runfiles.summary import (
+    ApeSummary,
+    ChainSummary,
+    Coverage,
+    LatencyStats,
+    LoopClosureSummary,
+    RecordingSummary,
+    RunSummary,
+)
 
 Trajectories = dict[int, dict[int, Pose2]]
 LoopClosureKey = tuple[str, int, int, int, int]
@@ -67,7 +76,7 @@ class RunData:
 
     path: Path
     swarm: str = ""
-    run: dict[str, Any] | None = None
+    run: RunInfo | None = None
     finish: dict[str, Any] | None = None
     ground_truth: Trajectories = field(default_factory=dict)
     gt_stamps: dict[int, dict[int, float]] = field(default_factory=dict)
@@ -75,9 +84,9 @@ class RunData:
     measurements: dict[LoopClosureKey, messages.LoopClosureMeasurement] = field(
         default_factory=dict
     )
-    estimates: dict[int, dict[str, Any]] = field(default_factory=dict)
-    last_status: dict[int, dict[str, Any]] = field(default_factory=dict)
-    full_status: dict[int, dict[str, Any]] = field(default_factory=dict)
+    estimates: dict[int, Estimate] = field(default_factory=dict)
+    last_status: dict[int, NodeStatus] = field(default_factory=dict)
+    full_status: dict[int, NodeStatus] = field(default_factory=dict)
     robots_seen: set[int] = field(default_factory=set)
     messages: int = 0
     first_log_ns: int | None = None
@@ -137,8 +146,12 @@ def ingest(data: RunData, topic: str, log_ns: int, record: dict[str, Any]) -> No
     if robot is not None:
         data.robots_seen.add(robot)
     if name == "run" and robot is None:
+        try:
+            data.run = RunInfo.from_json(record)
+        except DecodeError:
+            data.skipped["invalid:run"] += 1
+            return
         data.swarm = swarm
-        data.run = record
     elif name == "control" and robot is None:
         if record.get("command") == "finish":
             data.finish = record
@@ -147,53 +160,34 @@ def ingest(data: RunData, topic: str, log_ns: int, record: dict[str, Any]) -> No
     elif name == "sensor" and robot is not None:
         _ingest_message(data, record, "sensor")
     elif name == "estimate" and robot is not None:
-        data.estimates[robot] = record
+        try:
+            data.estimates[robot] = Estimate.from_json(record)
+        except DecodeError:
+            data.skipped["invalid:estimate"] += 1
     elif name == "status" and robot is not None:
-        data.last_status[robot] = record
-        if record.get("full") is True:
-            data.full_status[robot] = record
-        _ingest_fault_status(data.timeline, robot, record)
+        try:
+            status = NodeStatus.from_json(record)
+        except DecodeError:
+            data.skipped["invalid:status"] += 1
+            return
+        data.last_status[robot] = status
+        if status.full:
+            data.full_status[robot] = status
+        _ingest_fault_status(data.timeline, robot, status)
     elif name == "block" and robot is not None:
         _ingest_fault_block(data.timeline, record)
 
 
-def _ingest_fault_status(timeline: FaultTimeline, robot: int, status: Mapping[str, Any]) -> None:
+def _ingest_fault_status(timeline: FaultTimeline, robot: int, status: NodeStatus) -> None:
     """A status's head (and validated loop closures, when full) for the faults section."""
-    t, head = status.get("t"), status.get("head")
-    if not isinstance(t, int | float) or isinstance(t, bool) or not isinstance(head, Mapping):
-        return
-    counters = status.get("counters")
-    counters = counters if isinstance(counters, Mapping) else {}
-    reorgs, depth = counters.get("reorgs", 0), counters.get("reorg_depth_max", 0)
-    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (reorgs, depth)):
-        return
-    hash_, height, root = head.get("hash"), head.get("height"), status.get("state_root")
-    if isinstance(hash_, str) and isinstance(height, int) and isinstance(root, str):
-        timeline.head(float(t), robot, hash_, height, root, reorgs, depth)
-    entries = status.get("loop_closures")
-    if status.get("full") is True and isinstance(entries, list):
-        keys = [
-            key
-            for e in entries
-            if isinstance(e, Mapping)
-            and e.get("status") == "validated"
-            and (key := _lc_key(e)) is not None
-        ]
-        timeline.validated(float(t), robot, keys, reorgs)
-
-
-def _lc_key(entry: Mapping[str, Any]) -> LoopClosureKey | None:
-    """``(scene, sender, sender_keyframe, receiver, receiver_keyframe)`` of a status entry."""
-    scene = entry.get("scene")
-    ids: list[int] = []
-    for k in ("sender", "sender_keyframe", "receiver", "receiver_keyframe"):
-        v = entry.get(k)
-        if not isinstance(v, int) or isinstance(v, bool):
-            return None
-        ids.append(v)
-    if not isinstance(scene, str):
-        return None
-    return (scene, ids[0], ids[1], ids[2], ids[3])
+    reorgs = status.counters.get("reorgs", 0)
+    depth = status.counters.get("reorg_depth_max", 0)
+    head = status.head
+    t = float(status.t)
+    timeline.head(t, robot, head.hash, head.height, status.state_root, reorgs, depth)
+    if status.full and status.loop_closures is not None:
+        keys = [e.key for e in status.loop_closures if e.status == "validated"]
+        timeline.validated(t, robot, keys, reorgs)
 
 
 def _ingest_fault_block(timeline: FaultTimeline, block: Mapping[str, Any]) -> None:
@@ -231,63 +225,37 @@ def _ingest_message(data: RunData, record: dict[str, Any], topic: str) -> None:
 # -- parsing the node's JSON -----------------------------------------------------------------
 
 
-def _number(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise RunDataError(f"{what}: expected a finite number, got {value!r:.40}")
-    return float(value)
-
-
-def parse_estimate_poses(estimate: Mapping[str, Any], topic: str) -> Trajectories:
-    """``estimate["poses"]`` (``{"<robot>": [[kf, x, y, theta], ...]}``) as trajectories."""
-    raw = estimate.get("poses")
-    if not isinstance(raw, Mapping):
-        raise RunDataError(f"{topic}: estimate has no poses object")
-    out: Trajectories = {}
-    for robot_text, rows in raw.items():
-        if not str(robot_text).isdigit() or not isinstance(rows, list):
-            raise RunDataError(f"{topic}: bad poses entry for robot {robot_text!r:.20}")
-        poses: dict[int, Pose2] = {}
-        for row in rows:
-            if not isinstance(row, list) or len(row) != 4 or isinstance(row[0], bool):
-                raise RunDataError(f"{topic}: a pose must be [kf, x, y, theta]")
-            if not isinstance(row[0], int) or row[0] < 0:
-                raise RunDataError(f"{topic}: keyframe must be an integer >= 0")
-            x, y, theta = (_number(v, topic) for v in row[1:])
-            poses[row[0]] = (x, y, wrap_angle(theta))
-        out[int(robot_text)] = poses
-    return out
-
-
-def _ids(value: Any) -> list[int]:
-    if not isinstance(value, list):
-        return []
-    return sorted({int(v) for v in value if isinstance(v, int) and not isinstance(v, bool)})
-
-
-def _int_map(value: Any) -> dict[str, int | float]:
-    if not isinstance(value, Mapping):
-        return {}
-    out: dict[str, int | float] = {}
-    for k, v in value.items():
-        if isinstance(v, int | float) and not isinstance(v, bool):
-            out[str(k)] = v
-    return dict(sorted(out.items(), key=lambda kv: (len(kv[0]), kv[0])))
-
-
-def _stats(values: list[float]) -> dict[str, float | None]:
-    if not values:
-        return {"median": None, "mean": None, "max": None}
+def estimate_poses(estimate: Estimate) -> Trajectories:
+    """The estimate's poses as trajectories (``theta`` wrapped)."""
     return {
-        "median": statistics.median(values),
-        "mean": statistics.fmean(values),
-        "max": max(values),
+        robot: {kf: (float(x), float(y), wrap_angle(theta)) for kf, x, y, theta in rows}
+        for robot, rows in estimate.poses.items()
     }
 
 
-def _ape_dict(result: ApeResult | None) -> dict[str, float | int | None]:
-    if result is None:
-        return {k: None for k in ("rmse", "mean", "median", "std", "min", "max")} | {"count": 0}
-    return dict(result.stats.as_dict())
+def _latency(values: list[float]) -> LatencyStats:
+    if not values:
+        return LatencyStats(median=None, mean=None, max=None, count=0)
+    return LatencyStats(
+        median=statistics.median(values),
+        mean=statistics.fmean(values),
+        max=max(values),
+        count=len(values),
+    )
+
+
+def _ape_summary(stats: ApeStats | None) -> ApeSummary:
+    if stats is None:
+        return ApeSummary.empty()
+    return ApeSummary(
+        rmse=stats.rmse,
+        mean=stats.mean,
+        median=stats.median,
+        std=stats.std,
+        min=stats.min,
+        max=stats.max,
+        count=stats.count,
+    )
 
 
 # -- evaluation ------------------------------------------------------------------------------
@@ -301,7 +269,7 @@ class RunEvaluation:
     its map used (``loop_closures``, for g2o)."""
 
     node: int
-    summary: dict[str, Any]
+    summary: RunSummary
     ape: ApeResult
     ape_honest: ApeResult | None
     estimate: Trajectories
@@ -311,112 +279,87 @@ class RunEvaluation:
 def default_node(data: RunData) -> int:
     """The lowest-id honest robot of the recording."""
     run = _require_run(data)
-    byzantine = set(_ids(run.get("byzantine")))
+    byzantine = set(run.byzantine)
     honest = sorted((data.robots_seen | set(data.ground_truth)) - byzantine)
     if not honest:
         raise RunDataError(f"{data.path}: no honest robot in the recording")
     return honest[0]
 
 
-def _require_run(data: RunData) -> dict[str, Any]:
+def _require_run(data: RunData) -> RunInfo:
     if data.run is None:
         raise RunDataError(f"{data.path}: no run metadata ({data.topic('run')})")
     return data.run
 
 
-def _estimate_loop_closures(
-    data: RunData, estimate: Mapping[str, Any], topic: str
-) -> tuple[LoopClosureEdge, ...]:
-    """Edges of ``estimate["loop_closures"]``, with the measured covariance when recorded."""
+def _estimate_loop_closures(data: RunData, estimate: Estimate) -> tuple[LoopClosureEdge, ...]:
+    """Edges of the estimate's loop closures, with the measured covariance when recorded."""
     covariances = {
         (m.sender, m.sender_keyframe, m.receiver, m.receiver_keyframe): m.covariance
         for m in data.measurements.values()
     }
-    edges: list[LoopClosureEdge] = []
-    for row in estimate.get("loop_closures") or []:
-        if not isinstance(row, list) or len(row) != 7:
-            raise RunDataError(f"{topic}: a loop closure must be [s, skf, r, rkf, dx, dy, dth]")
-        s, skf, r, rkf = (int(_number(v, topic)) for v in row[:4])
-        dx, dy, dth = (_number(v, topic) for v in row[4:])
-        edges.append(
-            LoopClosureEdge(s, skf, r, rkf, (dx, dy, dth), covariances.get((s, skf, r, rkf)))
-        )
-    return tuple(edges)
+    return tuple(
+        LoopClosureEdge(s, skf, r, rkf, (dx, dy, dth), covariances.get((s, skf, r, rkf)))
+        for s, skf, r, rkf, dx, dy, dth in estimate.loop_closures
+    )
 
 
 def _loop_closure_summary(
-    data: RunData, status: Mapping[str, Any], byzantine: set[int]
-) -> tuple[dict[str, Any], dict[str, int]]:
-    entries = [e for e in status.get("loop_closures") or [] if isinstance(e, Mapping)]
-    validated = [e for e in entries if e.get("status") == "validated"]
-    refused = [e for e in entries if e.get("status") == "refused"]
-    byz = [e for e in entries if e.get("sender") in byzantine]
-    byz_validated = [e for e in validated if e.get("sender") in byzantine]
+    data: RunData, status: NodeStatus, byzantine: set[int]
+) -> tuple[LoopClosureSummary, dict[int, int]]:
+    entries = status.loop_closures or ()
+    validated = [e for e in entries if e.status == "validated"]
+    refused = [e for e in entries if e.status == "refused"]
+    byz = [e for e in entries if e.sender in byzantine]
+    byz_validated = [e for e in validated if e.sender in byzantine]
 
-    def multi(entry: Mapping[str, Any]) -> bool:
-        sets = entry.get("robot_sets") or []
-        return bool(sets) and all(
-            isinstance(s, list) and len(set(s) & byzantine) >= 2 for s in sets
-        )
+    def multi(entry: LoopClosureRecord) -> bool:
+        sets = entry.robot_sets
+        return bool(sets) and all(len(set(s) & byzantine) >= 2 for s in sets)
 
     latencies: list[float] = []
     for e in validated:
-        validated_t = e.get("validated_t")
-        key: LoopClosureKey = (
-            e.get("scene"),
-            e.get("sender"),
-            e.get("sender_keyframe"),
-            e.get("receiver"),
-            e.get("receiver_keyframe"),
-        )  # type: ignore[assignment]
-        measurement = data.measurements.get(key)
-        if measurement is not None and isinstance(validated_t, int | float):
-            latencies.append(float(validated_t) - measurement.t)
-    levels: Counter[int] = Counter()
-    for e in validated:
-        level = e.get("security_level")
-        if isinstance(level, int) and not isinstance(level, bool):
-            levels[level] += 1
+        measurement = data.measurements.get(e.key)
+        if measurement is not None and e.validated_t is not None:
+            latencies.append(float(e.validated_t) - measurement.t)
+    levels: Counter[int] = Counter(e.security_level for e in validated)
     proposed = len(entries)
-    summary = {
-        "proposed": proposed,
-        "validated": len(validated),
-        "refused": len(refused),
-        "pending": proposed - len(validated) - len(refused),
-        "approved_share": len(validated) / proposed if proposed else None,
-        "byzantine_proposed": len(byz),
-        "byzantine_validated": len(byz_validated),
-        "byzantine_validated_multi": sum(1 for e in byz_validated if multi(e)),
-        "latency_s": {**_stats(latencies), "count": len(latencies)},
-    }
-    return summary, {str(k): v for k, v in sorted(levels.items())}
+    summary = LoopClosureSummary(
+        proposed=proposed,
+        validated=len(validated),
+        refused=len(refused),
+        pending=proposed - len(validated) - len(refused),
+        approved_share=len(validated) / proposed if proposed else None,
+        byzantine_proposed=len(byz),
+        byzantine_validated=len(byz_validated),
+        byzantine_validated_multi=sum(1 for e in byz_validated if multi(e)),
+        latency_s=_latency(latencies),
+    )
+    return summary, dict(sorted(levels.items()))
 
 
-def _chain_summary(data: RunData, node: int) -> dict[str, Any]:
+def _chain_summary(data: RunData, node: int) -> ChainSummary:
     statuses = data.last_status
-    heads = {r: (s.get("head") or {}).get("hash") for r, s in statuses.items()}
-    roots = {r: s.get("state_root") for r, s in statuses.items()}
-    own_head = (statuses.get(node) or {}).get("head") or {}
-    return {
-        "height": own_head.get("height"),
-        "head": own_head.get("hash"),
-        "heads_agree": len(set(heads.values())) == 1 if heads else None,
-        "state_roots_agree": len(set(roots.values())) == 1 if roots else None,
-        "nodes": len(statuses),
-        "heights": {
-            str(r): (s.get("head") or {}).get("height") for r, s in sorted(statuses.items())
-        },
-    }
+    heads = {s.head.hash for s in statuses.values()}
+    roots = {s.state_root for s in statuses.values()}
+    own = statuses.get(node)
+    return ChainSummary(
+        height=None if own is None else own.head.height,
+        head=None if own is None else own.head.hash,
+        heads_agree=len(heads) == 1 if statuses else None,
+        state_roots_agree=len(roots) == 1 if statuses else None,
+        nodes=len(statuses),
+        heights={r: s.head.height for r, s in sorted(statuses.items())},
+    )
 
 
-def _wall_s(data: RunData, run: Mapping[str, Any]) -> float | None:
+def _wall_s(data: RunData, run: RunInfo) -> float | None:
     if data.finish is not None:
         wall = data.finish.get("wall_s")
         if isinstance(wall, int | float) and not isinstance(wall, bool) and wall > 0:
             return float(wall)
-    start = run.get("wall_start")
-    if isinstance(start, int | float) and data.last_log_ns is not None:
-        wall = data.last_log_ns / 1e9 - float(start)
+    if run.wall_start is not None and data.last_log_ns is not None:
+        wall = data.last_log_ns / 1e9 - float(run.wall_start)
         return wall if wall > 0 else None
     return None
 
@@ -428,7 +371,7 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
     how many of them the estimate holds. Raises ``RunDataError`` naming the missing topic.
     """
     run = _require_run(data)
-    byzantine = set(_ids(run.get("byzantine")))
+    byzantine = set(run.byzantine)
     node = default_node(data) if node is None else node
     est_topic = data.topic("estimate", node)
     status_topic = data.topic("status", node)
@@ -440,7 +383,7 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
     status = data.full_status.get(node)
     if status is None:
         raise RunDataError(f"{data.path}: no full status from node {node} ({status_topic})")
-    estimate = parse_estimate_poses(estimate_msg, est_topic)
+    estimate = estimate_poses(estimate_msg)
     try:
         result = ape(estimate, data.ground_truth)
     except ValueError as exc:
@@ -452,8 +395,8 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
     except ValueError:
         result_honest = None
 
-    est_t = estimate_msg.get("t")
-    horizon = float(est_t) + 1e-6 if isinstance(est_t, int | float) else math.inf
+    est_t = estimate_msg.t
+    horizon = float(est_t) + 1e-6
     honest_kfs = [
         (r, kf)
         for r, kfs in honest_gt.items()
@@ -464,67 +407,63 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
     lc_summary, levels = _loop_closure_summary(data, status, byzantine)
     dropped: Counter[str] = Counter()
     for s in data.last_status.values():
-        for reason, count in _int_map(s.get("counters")).items():
-            dropped[reason] += int(count)
-    duration = run.get("duration_s")
-    duration_s = float(duration) if isinstance(duration, int | float) else None
+        for reason, count in s.counters.items():
+            dropped[reason] += count
+    duration_s = None if run.duration_s is None else float(run.duration_s)
     wall_s = _wall_s(data, run)
     faults = data.fault_report if data.fault_report is not None else _faults(data, run, byzantine)
-    summary: dict[str, Any] = {
-        "swarm": data.swarm,
-        "mode": run.get("mode"),
-        "robots": run.get("robots"),
-        "byzantine": sorted(byzantine),
-        "attack": run.get("attack"),
-        "duration_s": duration_s,
-        "seed": run.get("seed"),
-        "node": node,
-        "estimate_t": est_t,
-        "estimate_mode": estimate_msg.get("mode"),
-        "ape": _ape_dict(result),
-        "ape_honest": _ape_dict(result_honest),
-        "per_robot": {str(r): s.as_dict() for r, s in sorted(result.per_robot.items())},
-        "coverage": {
-            "honest_keyframes_in_map": in_map / len(honest_kfs) if honest_kfs else None,
-            "honest_keyframes": len(honest_kfs),
-            "in_map": in_map,
-        },
-        "excluded_robots": _ids(estimate_msg.get("excluded")),
-        "loop_closures": lc_summary,
-        "security_levels": levels,
-        "reputation": _int_map(status.get("reputation")),
-        "balances": _int_map(status.get("balances")),
-        "chain": _chain_summary(data, node),
-        "wall_s": wall_s,
-        "realtime_factor": duration_s / wall_s if duration_s and wall_s else None,
-        "dropped": dict(sorted(dropped.items())),
-        "dropped_total": sum(dropped.values()),
-        "recording": {
-            "file": str(data.path),
-            "messages": data.messages,
-            "skipped": dict(sorted(data.skipped.items())),
-        },
-    }
-    if faults is not None:
-        summary["faults"] = faults
+    summary = RunSummary(
+        swarm=data.swarm,
+        mode=run.mode,
+        robots=run.robots,
+        byzantine=tuple(sorted(byzantine)),
+        attack=run.attack,
+        duration_s=duration_s,
+        seed=run.seed,
+        node=node,
+        estimate_t=est_t,
+        estimate_mode=estimate_msg.mode,
+        ape=_ape_summary(result.stats),
+        ape_honest=_ape_summary(None if result_honest is None else result_honest.stats),
+        per_robot={r: _ape_summary(s) for r, s in sorted(result.per_robot.items())},
+        coverage=Coverage(
+            honest_keyframes_in_map=in_map / len(honest_kfs) if honest_kfs else None,
+            honest_keyframes=len(honest_kfs),
+            in_map=in_map,
+        ),
+        excluded_robots=tuple(sorted(set(estimate_msg.excluded))),
+        loop_closures=lc_summary,
+        security_levels=levels,
+        reputation=dict(sorted(status.reputation.items())),
+        balances=dict(sorted(status.balances.items())),
+        chain=_chain_summary(data, node),
+        wall_s=wall_s,
+        realtime_factor=duration_s / wall_s if duration_s and wall_s else None,
+        dropped=dict(sorted(dropped.items())),
+        dropped_total=sum(dropped.values()),
+        recording=RecordingSummary(
+            file=str(data.path), messages=data.messages, skipped=dict(sorted(data.skipped.items()))
+        ),
+        faults=faults,
+    )
     return RunEvaluation(
         node=node,
         summary=summary,
         ape=result,
         ape_honest=result_honest,
         estimate=estimate,
-        loop_closures=_estimate_loop_closures(data, estimate_msg, est_topic),
+        loop_closures=_estimate_loop_closures(data, estimate_msg),
     )
 
 
-def _faults(data: RunData, run: Mapping[str, Any], byzantine: set[int]) -> dict[str, Any] | None:
+def _faults(data: RunData, run: RunInfo, byzantine: set[int]) -> dict[str, Any] | None:
     """The ``faults`` section of a recorded run whose metadata lists its faults."""
-    meta = run.get("faults")
-    if not isinstance(meta, Mapping):
+    meta = run.faults
+    if meta is None:
         return None
     schedule, injected = meta.get("schedule"), meta.get("injected")
-    robots = run.get("robots")
-    if not isinstance(robots, int) or isinstance(robots, bool):
+    robots = run.robots
+    if robots is None:
         robots = max(data.robots_seen, default=-1) + 1
     timeline = replace(
         data.timeline,
@@ -592,19 +531,19 @@ def write_outputs(data: RunData, evaluation: RunEvaluation, out_dir: str | Path)
     graph_path = out / "graph.g2o"
     write_g2o(graph_path, build_pose_graph(data), evaluation.loop_closures, evaluation.estimate)
     written.append(graph_path)
-    title = f"node {evaluation.node} ({evaluation.summary.get('mode')})"
+    title = f"node {evaluation.node} ({evaluation.summary.mode})"
     written.append(
         plot_trajectories_ape(
             out / "trajectories.png",
             evaluation.ape,
             data.ground_truth,
             title,
-            byzantine=evaluation.summary.get("byzantine", ()),
+            byzantine=evaluation.summary.byzantine,
         )
     )
     written.append(plot_ape_boxplot(out / "ape_box.png", evaluation.ape, f"APE per robot, {title}"))
     summary_path = out / "summary.json"
-    write_json(summary_path, evaluation.summary)
+    write_json(summary_path, evaluation.summary.to_json())
     written.append(summary_path)
     return written
 
@@ -613,19 +552,19 @@ def _fmt(value: float | None, spec: str, unit: str = "") -> str:
     return "n/a" if value is None else f"{value:{spec}}{unit}"
 
 
-def headline(summary: Mapping[str, Any]) -> str:
+def headline(summary: RunSummary) -> str:
     """One line: RMSE, coverage, approved share, Byzantine closures validated."""
-    lc = summary["loop_closures"]
-    cov = summary["coverage"]
-    attack = summary.get("attack") or "no attack"
+    lc = summary.loop_closures
+    cov = summary.coverage
+    attack = summary.attack or "no attack"
     return (
-        f"node {summary['node']} ({summary.get('mode')}, {attack}): "
-        f"APE RMSE {_fmt(summary['ape']['rmse'], '.3f', ' m')} "
-        f"(honest {_fmt(summary['ape_honest']['rmse'], '.3f', ' m')}); "
-        f"coverage {_fmt(cov['honest_keyframes_in_map'], '.1%')} "
-        f"({cov['in_map']}/{cov['honest_keyframes']}); "
-        f"approved {lc['validated']}/{lc['proposed']} ({_fmt(lc['approved_share'], '.1%')}); "
-        f"Byzantine validated {lc['byzantine_validated']}/{lc['byzantine_proposed']}"
+        f"node {summary.node} ({summary.mode}, {attack}): "
+        f"APE RMSE {_fmt(summary.ape.rmse, '.3f', ' m')} "
+        f"(honest {_fmt(summary.ape_honest.rmse, '.3f', ' m')}); "
+        f"coverage {_fmt(cov.honest_keyframes_in_map, '.1%')} "
+        f"({cov.in_map}/{cov.honest_keyframes}); "
+        f"approved {lc.validated}/{lc.proposed} ({_fmt(lc.approved_share, '.1%')}); "
+        f"Byzantine validated {lc.byzantine_validated}/{lc.byzantine_proposed}"
     )
 
 

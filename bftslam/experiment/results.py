@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from bftslam.experiment.suite import RunSpec
+from runfiles.summary import RunSummary
 
 COLUMNS = (
     "suite",
@@ -78,41 +79,39 @@ def coordinates(spec: RunSpec, mode: str) -> dict[str, Any]:
 def row_of(
     spec: RunSpec,
     mode: str,
-    summary: Mapping[str, Any],
+    summary: RunSummary,
     sim_wall_s: float,
     wall_s: float,
     cpu_s: float = 0.0,
 ) -> dict[str, Any]:
     """One result row from a mode's evaluation summary."""
-    honest_ape = summary.get("ape_honest") or {}
-    all_ape = summary.get("ape") or {}
-    lcs = summary.get("loop_closures") or {}
+    honest_ape = summary.ape_honest
+    lcs = summary.loop_closures
     byzantine = set(spec.byzantine_ids)
-    reputation = {int(k): v for k, v in (summary.get("reputation") or {}).items()}
-    chain = summary.get("chain") or {}
+    reputation = summary.reputation
     return coordinates(spec, mode) | {
-        "rmse": honest_ape.get("rmse"),
-        "mean": honest_ape.get("mean"),
-        "max": honest_ape.get("max"),
-        "rmse_all": all_ape.get("rmse"),
-        "coverage": (summary.get("coverage") or {}).get("honest_keyframes_in_map"),
-        "proposed": lcs.get("proposed"),
-        "validated": lcs.get("validated"),
-        "approved_share": lcs.get("approved_share"),
-        "byzantine_validated": lcs.get("byzantine_validated"),
-        "byzantine_validated_multi": lcs.get("byzantine_validated_multi"),
-        "byzantine_validated_harmful": lcs.get("byzantine_validated_harmful"),
-        "byzantine_validated_harmful_not_chance": lcs.get("byzantine_validated_harmful_not_chance"),
-        "latency_median": (lcs.get("latency_s") or {}).get("median"),
+        "rmse": honest_ape.rmse,
+        "mean": honest_ape.mean,
+        "max": honest_ape.max,
+        "rmse_all": summary.ape.rmse,
+        "coverage": summary.coverage.honest_keyframes_in_map,
+        "proposed": lcs.proposed,
+        "validated": lcs.validated,
+        "approved_share": lcs.approved_share,
+        "byzantine_validated": lcs.byzantine_validated,
+        "byzantine_validated_multi": lcs.byzantine_validated_multi,
+        "byzantine_validated_harmful": lcs.byzantine_validated_harmful,
+        "byzantine_validated_harmful_not_chance": lcs.byzantine_validated_harmful_not_chance,
+        "latency_median": lcs.latency_s.median,
         "byzantine_reputation": sum(v for r, v in reputation.items() if r in byzantine),
         "honest_reputation": sum(v for r, v in reputation.items() if r not in byzantine),
-        "heads_agree": chain.get("heads_agree"),
-        "state_roots_agree": chain.get("state_roots_agree"),
+        "heads_agree": summary.chain.heads_agree,
+        "state_roots_agree": summary.chain.state_roots_agree,
         "sim_wall_s": round(sim_wall_s, 3),
         "wall_s": round(wall_s, 3),
         "cpu_s": round(cpu_s, 3),
         "error": None,
-        "security_levels": dict(summary.get("security_levels") or {}),
+        "security_levels": {str(k): v for k, v in summary.security_levels.items()},
     }
 
 

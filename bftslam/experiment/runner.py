@@ -78,7 +78,8 @@ def write_run(outcome: RunOutcome, out: Path) -> Path:
     """Write one run's ``summary.json`` (and ``maps.json`` for seed 1) under ``out/runs``."""
     folder = out / "runs" / outcome.spec.run_id
     folder.mkdir(parents=True, exist_ok=True)
-    document = {"spec": outcome.spec.describe(), "modes": outcome.summaries}
+    modes = {mode: summary.deterministic_json() for mode, summary in outcome.summaries.items()}
+    document = {"spec": outcome.spec.describe(), "modes": modes}
     (folder / "summary.json").write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
     if outcome.spec.seed == 1:
         maps = {"ground_truth": outcome.ground_truth, "modes": outcome.maps}

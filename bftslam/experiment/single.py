@@ -21,24 +21,25 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
-from bftslam.evaluation.run import RunData, RunEvaluation, evaluate, ingest
+from bftslam.evaluation.run import RunData, evaluate, ingest
 from bftslam.experiment.suite import RunSpec
 from bftslam.inprocess import InProcessResult, run_in_process
 from bftslam.run_config import RunConfig
 from contracts import ContractParams, Status
 from contracts.se2 import se2_between, se2_compose
+from node.documents import Estimate, RunInfo
 from node.mapping.pose_graph import LoopClosureEdge
 from node.runtime import Mode, NodeRuntime
+from runfiles.summary import RunSummary
 
 OBSERVER = 0
 """The node whose map is scored: robot 0 is honest in every suite (Byzantines are the last
 ids)."""
 
 _EVALUATED_TOPICS = ("/groundtruth", "/sensor")
-_WALL_KEYS = ("wall_s", "realtime_factor")
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,7 @@ class RunOutcome:
     seconds of the simulation and of the whole run, CPU seconds of the whole run)."""
 
     spec: RunSpec
-    summaries: dict[str, dict[str, Any]]
+    summaries: dict[str, RunSummary]
     maps: dict[str, dict[str, list[list[float]]]]
     ground_truth: dict[str, list[list[float]]]
     sim_wall_s: float
@@ -108,18 +109,17 @@ def run_one(spec: RunSpec) -> RunOutcome:
     result = run_in_process(run_config(spec), tap=tap, reuse_simulation=True)
     sim_wall = time.perf_counter() - start
     observer = result.nodes[OBSERVER]
-    data.run = {
-        "mode": None,
-        "robots": spec.robots,
-        "byzantine": list(spec.byzantine_ids),
-        "attack": spec.attack,
-        "duration_s": spec.duration_s,
-        "seed": spec.seed,
-    }
+    run = RunInfo(
+        robots=spec.robots,
+        byzantine=tuple(spec.byzantine_ids),
+        attack=spec.attack,
+        duration_s=spec.duration_s,
+        seed=spec.seed,
+    )
     data.fault_report = result.faults
-    data.full_status[OBSERVER] = observer.status_json(full=True)
-    data.last_status = {r: n.status_json(full=False) for r, n in sorted(result.nodes.items())}
-    summaries: dict[str, dict[str, Any]] = {}
+    data.full_status[OBSERVER] = observer.documents.status(full=True)
+    data.last_status = {r: n.documents.status(full=False) for r, n in sorted(result.nodes.items())}
+    summaries: dict[str, RunSummary] = {}
     maps: dict[str, dict[str, list[list[float]]]] = {}
     harmful, harmful_not_chance = harmful_byzantine_closures(
         observer, result, set(spec.byzantine_ids)
@@ -127,13 +127,15 @@ def run_one(spec: RunSpec) -> RunOutcome:
     for mode in spec.modes:
         document = _estimate(mode, observer, result)
         data.estimates[OBSERVER] = document
-        data.run["mode"] = mode
-        evaluation = evaluate(data, OBSERVER)
-        summaries[mode] = _deterministic(evaluation)
-        lcs = summaries[mode]["loop_closures"]
-        lcs["byzantine_validated_harmful"] = harmful
-        lcs["byzantine_validated_harmful_not_chance"] = harmful_not_chance
-        maps[mode] = document["poses"]
+        data.run = replace(run, mode=mode)
+        summary = evaluate(data, OBSERVER).summary
+        lcs = replace(
+            summary.loop_closures,
+            byzantine_validated_harmful=harmful,
+            byzantine_validated_harmful_not_chance=harmful_not_chance,
+        )
+        summaries[mode] = replace(summary, loop_closures=lcs)
+        maps[mode] = document.to_json()["poses"]
     truth = {
         str(r): [[kf, *pose] for kf, pose in sorted(kfs.items())]
         for r, kfs in sorted(data.ground_truth.items())
@@ -180,42 +182,33 @@ def harmful_byzantine_closures(
     return count, not_chance
 
 
-def _estimate(mode: str, observer: NodeRuntime, result: InProcessResult) -> dict[str, Any]:
+def _estimate(mode: str, observer: NodeRuntime, result: InProcessResult) -> Estimate:
     if mode == "deadreckoning":
         return _dead_reckoning(observer, result)
     node_mode: Mode = mode  # type: ignore[assignment]
     estimate, edges = observer.optimise_map(node_mode)
-    return observer.estimate_json(estimate, edges, node_mode, final=True)
+    return observer.documents.estimate(estimate, edges, node_mode, final=True)
 
 
-def _dead_reckoning(observer: NodeRuntime, result: InProcessResult) -> dict[str, Any]:
+def _dead_reckoning(observer: NodeRuntime, result: InProcessResult) -> Estimate:
     """Every robot's odometry from its true initial pose: ``T_world(kf) = P0 * odom(kf)``."""
     sim = result.simulation
     initial = sim.true_initial_poses
     poses = {
-        str(robot): [[kf, *se2_compose(initial[robot], pose)] for kf, pose in sorted(kfs.items())]
+        robot: tuple((kf, *se2_compose(initial[robot], pose)) for kf, pose in sorted(kfs.items()))
         for robot, kfs in sorted(sim.keyframe_odometry.items())
     }
-    return {
-        "type": "estimate",
-        "v": 1,
-        "robot": observer.robot,
-        "t": observer.now,
-        "mode": "deadreckoning",
-        "anchor": None,
-        "poses": poses,
-        "included": sorted(int(r) for r in poses),
-        "excluded": [],
-        "loop_closures": [],
-        "final": True,
-    }
-
-
-def _deterministic(evaluation: RunEvaluation) -> dict[str, Any]:
-    """The summary without wall-clock values and without the (virtual) recording path."""
-    summary = {k: v for k, v in evaluation.summary.items() if k not in _WALL_KEYS}
-    summary.pop("recording", None)
-    return summary
+    return Estimate(
+        robot=observer.robot,
+        t=observer.now,
+        mode="deadreckoning",
+        anchor=None,
+        poses=poses,
+        included=tuple(sorted(poses)),
+        excluded=(),
+        loop_closures=(),
+        final=True,
+    )
 
 
 def _virtual_path(spec: RunSpec) -> Any:

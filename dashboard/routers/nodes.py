@@ -128,7 +128,7 @@ def list_loop_closures(
 ) -> LoopClosures:
     """The contract's loop closures in the node's latest full status, optionally by status."""
     full = node.full_status
-    records = (full.loop_closures or []) if full is not None else []
+    records = (full.loop_closures or ()) if full is not None else ()
     counts = Counter(r.status for r in records)
     return LoopClosures(
         node=node.robot,

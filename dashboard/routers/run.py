@@ -15,5 +15,7 @@ def get_run(model: ReadModelDep) -> RunInfo:
     """The launcher's run metadata; ``known`` is false before it is published."""
     meta = model.run()
     return RunInfo(
-        known=meta is not None, byzantine=sorted(model.byzantine()), metadata=dict(meta or {})
+        known=meta is not None,
+        byzantine=sorted(model.byzantine()),
+        metadata={} if meta is None else meta.to_json(),
     )

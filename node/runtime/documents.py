@@ -11,8 +11,8 @@ Outputs::
                          poses {robot: [[kf, x, y, theta], ...]}, included, excluded,
                          loop_closures [[sender, kf, receiver, kf, dx, dy, dtheta], ...], final}
 
-``publish_status`` puts a status on ``robot/<us>/status``. The dashboard, the recorder and the
-experiments read these shapes (``dashboard.documents``).
+The documents are the typed ``node.documents.NodeStatus`` and ``Estimate`` (their ``to_json``
+is the shape above); ``publish_status`` puts a status on ``robot/<us>/status``.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from node.documents import Estimate, Head, LoopClosureRecord, NodeStatus
 from node.mapping.estimate import MapEstimate
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
 from node.runtime.config import Mode
@@ -36,41 +37,39 @@ class Documents:
         self._proximity = proximity
         self._pose_graph = pose_graph
 
-    def status_json(self, full: bool) -> dict[str, Any]:
+    def status(self, full: bool) -> NodeStatus:
         """The status document published on ``status`` and served on ``state``."""
         ctx = self._ctx
         ledger = ctx.ledger
         head = ledger.head
         state = ledger.state
         contract = state.contract
-        status: dict[str, Any] = {
-            "type": "status",
-            "v": 1,
-            "robot": ctx.robot,
-            "t": ctx.now,
-            "full": full,
-            "final": ctx.finished,
-            "mode": ctx.config.mode,
-            "attack": ctx.config.attack.spec if ctx.config.attack else None,
-            "head": {
-                "height": head.height,
-                "hash": head.hash.hex(),
-                "total_difficulty": head.total_difficulty,
-            },
-            "state_root": state.state_root().hex(),
-            "balances": {str(k): v for k, v in contract.balances.items()},
-            "reputation": {str(k): v for k, v in contract.reputation.items()},
-            "neighbours": sorted(self._proximity.neighbours),
-            "mempool": len(ledger.mempool_transactions()),
-            "counters": dict(sorted(ctx.counters.items())),
-            "pose_graph": {str(r): n for r, n in pose_graph_summary(self._pose_graph)},
-            "equivocations": len(ledger.equivocations),
-        }
-        if full:
-            status["loop_closures"] = self._loop_closures_json()
-        return status
+        return NodeStatus(
+            robot=ctx.robot,
+            t=ctx.now,
+            full=full,
+            final=ctx.finished,
+            mode=ctx.config.mode,
+            attack=ctx.config.attack.spec if ctx.config.attack else None,
+            head=Head(
+                height=head.height, hash=head.hash.hex(), total_difficulty=head.total_difficulty
+            ),
+            state_root=state.state_root().hex(),
+            balances=dict(contract.balances),
+            reputation=dict(contract.reputation),
+            neighbours=tuple(sorted(self._proximity.neighbours)),
+            mempool=len(ledger.mempool_transactions()),
+            counters=dict(sorted(ctx.counters.items())),
+            pose_graph=dict(pose_graph_summary(self._pose_graph)),
+            equivocations=len(ledger.equivocations),
+            loop_closures=self._loop_closures() if full else None,
+        )
 
-    def _loop_closures_json(self) -> list[dict[str, Any]]:
+    def status_json(self, full: bool) -> dict[str, Any]:
+        """``status(full).to_json()``."""
+        return self.status(full).to_json()
+
+    def _loop_closures(self) -> tuple[LoopClosureRecord, ...]:
         ledger = self._ctx.ledger
         state = ledger.state
         out = []
@@ -84,29 +83,57 @@ class Documents:
                 if block is not None:
                     validated_t = block.header.timestamp_ms / 1000.0
             out.append(
-                {
-                    "index": r.index,
-                    "scene": p.scene,
-                    "sender": p.sender,
-                    "sender_keyframe": p.sender_keyframe,
-                    "receiver": p.receiver,
-                    "receiver_keyframe": p.receiver_keyframe,
-                    "transform": list(p.transform),
-                    "status": r.status.value,
-                    "security_level": r.security_level,
-                    "reason": r.reason.value if r.reason else None,
-                    "robot_sets": sorted(sorted(s) for s in r.robot_sets),
-                    "tx_id": tx_id.hex(),
-                    "block_height": height,
-                    "validated_height": validated_height,
-                    "validated_t": validated_t,
-                }
+                LoopClosureRecord(
+                    index=r.index,
+                    scene=p.scene,
+                    sender=p.sender,
+                    sender_keyframe=p.sender_keyframe,
+                    receiver=p.receiver,
+                    receiver_keyframe=p.receiver_keyframe,
+                    transform=p.transform,
+                    status=r.status.value,
+                    security_level=r.security_level,
+                    reason=r.reason.value if r.reason else None,
+                    robot_sets=tuple(tuple(s) for s in sorted(sorted(s) for s in r.robot_sets)),
+                    tx_id=tx_id.hex(),
+                    block_height=height,
+                    validated_height=validated_height,
+                    validated_t=validated_t,
+                )
             )
-        return out
+        return tuple(out)
 
     def publish_status(self, full: bool) -> None:
         """Publish ``status_json(full)`` on ``robot/<us>/status``."""
         self._ctx.publish("status", json.dumps(self.status_json(full)).encode())
+
+    def estimate(
+        self,
+        estimate: MapEstimate,
+        edges: list[LoopClosureEdge],
+        mode: Mode | None = None,
+        final: bool = False,
+    ) -> Estimate:
+        """The ``estimate`` document of an ``optimise_map`` result (poses ``[kf, x, y, th]``)."""
+        ctx = self._ctx
+        used = [edges[i] for i in estimate.used_loop_closures]
+        return Estimate(
+            robot=ctx.robot,
+            t=ctx.now,
+            mode=mode or ctx.config.mode,
+            anchor=ctx.robot,
+            poses={
+                robot: tuple((kf, *pose) for kf, pose in sorted(poses.items()))
+                for robot, poses in sorted(estimate.poses.items())
+            },
+            included=tuple(estimate.included_robots),
+            excluded=tuple(estimate.excluded_robots),
+            loop_closures=tuple(
+                (e.sender, e.sender_keyframe, e.receiver, e.receiver_keyframe, *e.transform)
+                for e in used
+            ),
+            final=final,
+        )
 
     def estimate_json(
         self,
@@ -115,25 +142,5 @@ class Documents:
         mode: Mode | None = None,
         final: bool = False,
     ) -> dict[str, Any]:
-        """The ``estimate`` document of an ``optimise_map`` result (poses ``[kf, x, y, th]``)."""
-        ctx = self._ctx
-        used = [edges[i] for i in estimate.used_loop_closures]
-        return {
-            "type": "estimate",
-            "v": 1,
-            "robot": ctx.robot,
-            "t": ctx.now,
-            "mode": mode or ctx.config.mode,
-            "anchor": ctx.robot,
-            "poses": {
-                str(robot): [[kf, *pose] for kf, pose in sorted(poses.items())]
-                for robot, poses in sorted(estimate.poses.items())
-            },
-            "included": list(estimate.included_robots),
-            "excluded": list(estimate.excluded_robots),
-            "loop_closures": [
-                [e.sender, e.sender_keyframe, e.receiver, e.receiver_keyframe, *e.transform]
-                for e in used
-            ],
-            "final": final,
-        }
+        """``estimate(...).to_json()``."""
+        return self.estimate(estimate, edges, mode, final).to_json()

@@ -11,6 +11,7 @@ import dataclasses
 from typing import Any
 
 from node import messages
+from node.documents import Estimate, NodeStatus, RunInfo
 
 JSON_TOPICS = (
     "clock",
@@ -59,9 +60,6 @@ UNDECODABLE_SCHEMA: dict[str, Any] = {
     "required": ["undecodable", "hex"],
 }
 
-_RUN_FIELDS = ("swarm", "robots", "byzantine", "attack", "mode", "duration_s", "seed", "speed")
-_ESTIMATE_FIELDS = ("robot", "t", "mode", "anchor", "poses", "included", "excluded", "final")
-_STATUS_FIELDS = ("robot", "t", "full", "mode", "head", "state_root", "balances", "reputation")
 
 KIND_SCHEMAS: dict[str, list[dict[str, Any]]] = {
     "clock": [_message_schema(messages.ClockTick)],
@@ -75,10 +73,10 @@ KIND_SCHEMAS: dict[str, list[dict[str, Any]]] = {
         _message_schema(messages.SceneObservation),
         _message_schema(messages.LoopClosureMeasurement),
     ],
-    "run": [_object_schema("run", _RUN_FIELDS)],
+    "run": [RunInfo.json_schema()],
     "control": [_object_schema("control", ("command",))],
-    "estimate": [_object_schema("estimate", _ESTIMATE_FIELDS)],
-    "status": [_object_schema("status", _STATUS_FIELDS)],
+    "estimate": [Estimate.json_schema()],
+    "status": [NodeStatus.json_schema()],
     **{
         topic: [{"title": topic, "type": "object", "description": "node.wire.payload_to_json"}]
         for topic in BINARY_TOPICS

@@ -45,6 +45,7 @@ def lc_entry(sender: int, skf: int, receiver: int, rkf: int, **kw: Any) -> dict[
         "sender_keyframe": skf,
         "receiver": receiver,
         "receiver_keyframe": rkf,
+        "transform": [0.0, 2.0, 0.0],
         "status": "validated",
         "security_level": 1,
         "reason": None,

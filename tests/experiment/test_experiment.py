@@ -70,21 +70,23 @@ def test_the_summary_scores_every_mode_and_secured_keeps_byzantines_out(outcome)
     assert set(outcome.summaries) == set(MODES)
     secured = outcome.summaries["secured"]
     unsecured = outcome.summaries["unsecured"]
-    lcs = secured["loop_closures"]
-    assert lcs["validated"] > 0
-    assert lcs["byzantine_validated"] == 0
-    assert secured["reputation"]["6"] == secured["reputation"]["7"] == 0
-    assert unsecured["ape_honest"]["rmse"] > 3 * secured["ape_honest"]["rmse"]
-    assert outcome.summaries["deadreckoning"]["coverage"]["honest_keyframes_in_map"] == 1.0
-    assert "wall_s" not in secured and "realtime_factor" not in secured
+    lcs = secured.loop_closures
+    assert lcs.validated > 0
+    assert lcs.byzantine_validated == 0
+    assert secured.reputation[6] == secured.reputation[7] == 0
+    assert unsecured.ape_honest.rmse > 3 * secured.ape_honest.rmse
+    assert outcome.summaries["deadreckoning"].coverage.honest_keyframes_in_map == 1.0
+    document = secured.deterministic_json()
+    assert "wall_s" not in document and "realtime_factor" not in document
+    assert document["loop_closures"]["byzantine_validated_harmful"] == 0
 
 
 def test_initial_loop_closures_join_every_honest_robot_to_robot_0():
     with_lc = run_one(spec(duration=60.0, initial_loop_closures=True))
     without = run_one(spec(duration=60.0))
     joined = with_lc.summaries["secured"]
-    assert joined["excluded_robots"] == [6, 7]
-    assert len(without.summaries["secured"]["excluded_robots"]) > 2
+    assert joined.excluded_robots == (6, 7)
+    assert len(without.summaries["secured"].excluded_robots) > 2
 
 
 def test_shipped_suites_load_and_expand():

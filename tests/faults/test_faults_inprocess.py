@@ -152,7 +152,8 @@ def test_an_experiment_run_reports_its_faults():
         ),
     )
     outcome = run_one(spec)
-    faults = outcome.summaries["secured"]["faults"]
+    faults = outcome.summaries["secured"].faults
+    assert faults is not None
     assert faults["restarts"][0]["persisted_blocks_lost"] == 0
     assert faults["converged"] and faults["schedule"][0]["action"] == "kill"
     assert outcome.spec.describe()["faults"][1]["action"] == "restart"

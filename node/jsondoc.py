@@ -1,0 +1,284 @@
+"""Typed JSON documents: a frozen dataclass is its own parser, encoder and JSON Schema.
+
+A document type subclasses ``JsonDocument`` and is a ``@dataclass(frozen=True)`` whose field
+annotations say the JSON shape; ``to_json`` writes the fields in declaration order (after the
+``"type"`` tag and ``"v"`` when the class has a ``TYPE``), ``from_json`` validates and builds the
+value (``DecodeError`` with a one-line reason naming the field), and ``json_schema`` is the JSON
+Schema (draft 2020-12) of the same shape. Field types:
+
+==========================  =====================================================
+annotation                  JSON
+==========================  =====================================================
+``bool``, ``int``, ``str``  the same (an ``int`` is never a ``bool``)
+``Literal["a", "b"]``       one of the strings
+``float``                   a finite number (an integer stays an integer)
+``T | None``                ``T`` or ``null``; a field with ``OMIT_NONE`` metadata is
+                            left out when ``None`` (and absent reads as ``None``)
+``tuple[T, ...]``           an array of ``T``; ``tuple[A, B]`` a fixed-length array
+``dict[int, T]``            an object keyed by decimal integers (``{"3": ...}``)
+``dict[str, T]``            an object
+``JsonObject``              any JSON object, kept as it is
+a ``JsonDocument`` type     a nested object
+==========================  =====================================================
+
+Fields with a default may be absent. Unknown fields are ignored (newer producers stay readable).
+Pure: no I/O.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping
+from functools import cache
+from typing import Any, ClassVar, Literal, Self, Union
+
+from node.errors import DecodeError
+
+JsonObject = dict[str, Any]
+"""Any JSON object, stored as it is (``{"type": "object"}``)."""
+
+OMIT_NONE: Mapping[str, Any] = {"omit_none": True}
+"""Field metadata: leave the field out of ``to_json`` when it is ``None``."""
+
+MAX_DEPTH = 16
+
+
+class JsonDocument:
+    """Base of the typed documents (see the module docstring)."""
+
+    TYPE: ClassVar[str | None] = None
+    VERSION: ClassVar[int] = 1
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object of the document."""
+        out: dict[str, Any] = {}
+        if self.TYPE is not None:
+            out["type"] = self.TYPE
+            out["v"] = self.VERSION
+        for f, tp in _fields(type(self)):
+            value = getattr(self, f.name)
+            if value is None and f.metadata.get("omit_none"):
+                continue
+            out[f.name] = _encode(tp, value)
+        return out
+
+    @classmethod
+    def from_json(cls, data: Any) -> Self:
+        """Validate ``data`` (a decoded JSON object) and build the document; ``DecodeError``."""
+        name = cls.TYPE or cls.__name__
+        return _decode_document(cls, data, name, 0)
+
+    @classmethod
+    def json_schema(cls) -> dict[str, Any]:
+        """The JSON Schema of the document's JSON object."""
+        return _document_schema(cls)
+
+
+def _fields(cls: type) -> tuple[tuple[dataclasses.Field[Any], Any], ...]:
+    return _fields_of(cls)
+
+
+@cache
+def _fields_of(cls: Any) -> tuple[tuple[dataclasses.Field[Any], Any], ...]:
+    hints = typing.get_type_hints(cls)
+    return tuple((f, hints[f.name]) for f in dataclasses.fields(cls))
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _optional(tp: Any) -> Any | None:
+    """``T`` of ``T | None``, else ``None``."""
+    if typing.get_origin(tp) in (Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0]
+    return None
+
+
+def _is_document(tp: Any) -> bool:
+    return isinstance(tp, type) and issubclass(tp, JsonDocument)
+
+
+# -- encoding ---------------------------------------------------------------------------------
+
+
+def _encode(tp: Any, value: Any) -> Any:
+    if value is None:
+        return None
+    inner = _optional(tp)
+    if inner is not None:
+        return _encode(inner, value)
+    if _is_document(tp):
+        return value.to_json()
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return [_encode(args[0], v) for v in value]
+        return [_encode(a, v) for a, v in zip(args, value, strict=True)]
+    if origin is dict:
+        _key_tp, value_tp = typing.get_args(tp)
+        if value_tp is Any:
+            return dict(value)
+        return {str(k): _encode(value_tp, v) for k, v in value.items()}
+    return value
+
+
+# -- decoding ---------------------------------------------------------------------------------
+
+
+def _decode_document(cls: Any, data: Any, path: str, depth: int) -> Any:
+    if not isinstance(data, dict):
+        raise DecodeError(f"{path} must be a JSON object")
+    if cls.TYPE is not None and depth == 0:
+        if data.get("type") != cls.TYPE:
+            raise DecodeError(f"{path}: type must be {cls.TYPE!r}")
+        if data.get("v") != cls.VERSION:
+            raise DecodeError(f"{path}: v must be {cls.VERSION}")
+    values: dict[str, Any] = {}
+    for f, tp in _fields(cls):
+        where = f"{path}.{f.name}"
+        if f.name not in data:
+            has_default = (
+                f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+            )
+            if has_default or f.metadata.get("omit_none"):
+                continue
+            raise DecodeError(f"{path}: missing field {f.name}")
+        values[f.name] = _decode(tp, data[f.name], where, depth + 1)
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise DecodeError(f"{path}: {exc}") from None
+
+
+def _decode(tp: Any, value: Any, path: str, depth: int) -> Any:
+    if depth > MAX_DEPTH:
+        raise DecodeError(f"{path}: nested too deeply")
+    inner = _optional(tp)
+    if inner is not None:
+        return None if value is None else _decode(inner, value, path, depth)
+    if _is_document(tp):
+        return _decode_document(tp, value, path, depth)
+    if typing.get_origin(tp) is Literal:
+        if value not in typing.get_args(tp) or not isinstance(value, str):
+            raise DecodeError(f"{path} must be one of {', '.join(typing.get_args(tp))}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise DecodeError(f"{path} must be true or false")
+        return value
+    if tp is int:
+        if not _is_int(value):
+            raise DecodeError(f"{path} must be an integer")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise DecodeError(f"{path} must be a number")
+        try:
+            finite = math.isfinite(value)
+        except OverflowError:
+            finite = False
+        if not finite:
+            raise DecodeError(f"{path} must be finite")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise DecodeError(f"{path} must be a string")
+        return value
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise DecodeError(f"{path} must be an array")
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(
+                _decode(args[0], v, f"{path}[{i}]", depth + 1) for i, v in enumerate(value)
+            )
+        if len(value) != len(args):
+            raise DecodeError(f"{path} must be an array of {len(args)}")
+        return tuple(
+            _decode(a, v, f"{path}[{i}]", depth + 1)
+            for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise DecodeError(f"{path} must be a JSON object")
+        key_tp, value_tp = typing.get_args(tp)
+        if value_tp is Any:
+            return dict(value)
+        out: dict[Any, Any] = {}
+        for k, v in value.items():
+            if key_tp is int:
+                if not (isinstance(k, str) and k.isdigit() and len(k) <= 18):
+                    raise DecodeError(f"{path}: key {k!r:.20} must be a decimal integer")
+                key: Any = int(k)
+            else:
+                key = k
+            out[key] = _decode(value_tp, v, f"{path}.{k}", depth + 1)
+        return out
+    raise TypeError(f"unsupported document field type {tp!r}")  # a programming error
+
+
+# -- JSON Schema ------------------------------------------------------------------------------
+
+
+def _document_schema(cls: Any) -> dict[str, Any]:
+    props: dict[str, Any] = {}
+    required: list[str] = []
+    if cls.TYPE is not None:
+        props["type"] = {"type": "string", "const": cls.TYPE}
+        props["v"] = {"type": "integer", "const": cls.VERSION}
+        required += ["type", "v"]
+    for f, tp in _fields(cls):
+        props[f.name] = _schema(tp)
+        optional = f.default is not dataclasses.MISSING or (
+            f.default_factory is not dataclasses.MISSING
+        )
+        if not optional and not f.metadata.get("omit_none"):
+            required.append(f.name)
+    schema: dict[str, Any] = {"type": "object", "title": cls.TYPE or cls.__name__}
+    if cls.__doc__:
+        schema["description"] = " ".join(cls.__doc__.split())
+    schema["properties"] = props
+    schema["required"] = required
+    return schema
+
+
+def _schema(tp: Any) -> dict[str, Any]:
+    inner = _optional(tp)
+    if inner is not None:
+        schema = _schema(inner)
+        return {**schema, "type": [schema["type"], "null"]}
+    if _is_document(tp):
+        return _document_schema(tp)
+    if typing.get_origin(tp) is Literal:
+        return {"type": "string", "enum": list(typing.get_args(tp))}
+    simple = {bool: "boolean", int: "integer", float: "number", str: "string"}
+    if tp in simple:
+        return {"type": simple[tp]}
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return {"type": "array", "items": _schema(args[0])}
+        return {
+            "type": "array",
+            "prefixItems": [_schema(a) for a in args],
+            "items": False,
+            "minItems": len(args),
+        }
+    if origin is dict:
+        key_tp, value_tp = typing.get_args(tp)
+        schema = {"type": "object", "properties": {}}
+        if value_tp is not Any:
+            schema["additionalProperties"] = _schema(value_tp)
+        if key_tp is int:
+            schema["propertyNames"] = {"pattern": "^[0-9]+$"}
+        return schema
+    raise TypeError(f"unsupported document field type {tp!r}")
