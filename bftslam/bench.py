@@ -252,8 +252,11 @@ def measure_inprocess_scaling(opts: BenchOptions) -> Measured:
     )
 
 
-def _out_of_range_line(what: str, count: int) -> Line:
-    return Line(f"{what}: out-of-range deliveries", f"{count:,}", "0", count == 0)
+def _out_of_range_line(what: str, count: int, in_flight: int | None = None) -> Line:
+    """Gossip a node refused as out of range; over Zenoh, ``in_flight`` of them were sent by
+    a neighbour still subscribed and handled after the graph in which it left."""
+    detail = "" if in_flight is None else f" ({in_flight:,} in flight as the sender left range)"
+    return Line(f"{what}: out-of-range deliveries", f"{count:,}{detail}", "0", count == 0)
 
 
 # -- node processes ----------------------------------------------------------------------------
@@ -340,7 +343,9 @@ def bench_swarm(
         "node_rss_mb_mean": sum(rss) / len(rss) / 2**20 if rss else None,
         "node_rss_mb_max": max(rss) / 2**20 if rss else None,
         "nodes_rss_gb_total": sum(rss) / 2**30 if rss else None,
-        "out_of_range_deliveries": summary.get("dropped", {}).get("dropped:out_of_range", 0),
+        "out_of_range_deliveries": summary.get("out_of_range_deliveries", 0),
+        "out_of_range_in_flight": summary.get("out_of_range_in_flight", 0),
+        "neighbour_changes": summary.get("dropped", {}).get("neighbour_changes", 0),
     }
 
 
@@ -372,7 +377,11 @@ def _measure_swarm_of(robots: int) -> Callable[[BenchOptions], Measured]:
                 )
             )
         lines.append(
-            _out_of_range_line(f"bftslam swarm, {robots} robots", w["out_of_range_deliveries"])
+            _out_of_range_line(
+                f"bftslam swarm, {robots} robots",
+                w["out_of_range_deliveries"],
+                w["out_of_range_in_flight"],
+            )
         )
         return Measured(w, lines)
 

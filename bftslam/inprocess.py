@@ -39,10 +39,11 @@ from node.genesis import Genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
 from node.messages import encode_message
-from node.runtime import Action, NodeRuntime, Publish, Request
+from node.runtime import Action, Listen, NodeRuntime, Publish, Request
 from node.store import BlockStore
 from node.transport.base import Transport
 from node.transport.memory import MemoryBus, MemoryTransport
+from node.transport.neighbours import NeighbourSubscriptions
 from simulator.faults import FaultCursor, FaultEvent, FaultSchedule
 from simulator.keyframe_log import serve_keyframe_log
 from simulator.publishing import key_for
@@ -53,51 +54,61 @@ Tap = Callable[[str, bytes, float], None]
 """``(key, payload, simulated time)`` of every publication on the bus."""
 
 
-def flush(runtime: NodeRuntime, transport: Transport) -> None:
-    """Execute a runtime's queued actions on ``transport``."""
-    actions: list[Action] = runtime.drain()
-    for action in actions:
-        if isinstance(action, Publish):
-            transport.publish(action.key, action.payload)
-        elif isinstance(action, Request):
-            transport.request(
-                action.key,
-                action.payload,
-                partial(_on_reply, runtime, transport, action.tag),
-                partial(_on_done, runtime, transport, action.tag),
-            )
+class Driver:
+    """Drives one runtime on a transport, single-threaded: its subscriptions (``attach``), the
+    per-neighbour ones of its ``Listen`` actions, its requests' replies, its queued actions."""
 
+    def __init__(self, runtime: NodeRuntime, transport: Transport) -> None:
+        self.runtime, self.transport = runtime, transport
+        self.neighbours = NeighbourSubscriptions(
+            transport, runtime.peer_subscriptions, self.on_sample
+        )
 
-def _on_reply(
-    runtime: NodeRuntime, transport: Transport, tag: str, _key: str, payload: bytes
-) -> None:
-    runtime.handle_reply(tag, payload)
-    flush(runtime, transport)
+    def on_sample(self, key: str, payload: bytes) -> None:
+        self.runtime.handle(key, payload)
+        self.flush()
 
-
-def _on_done(runtime: NodeRuntime, transport: Transport, tag: str) -> None:
-    runtime.handle_reply_done(tag)
-    flush(runtime, transport)
-
-
-def attach(runtime: NodeRuntime, transport: Transport) -> None:
-    """Subscribe a runtime to its keys on a transport (single-threaded delivery)."""
-
-    def on_sample(key: str, payload: bytes) -> None:
-        runtime.handle(key, payload)
-        flush(runtime, transport)
-
-    for expr in runtime.subscriptions():
-        transport.subscribe(expr, on_sample)
-
-    def on_query(query: Any) -> None:
-        for reply in runtime.handle_query(query.key, query.payload):
+    def on_query(self, query: Any) -> None:
+        for reply in self.runtime.handle_query(query.key, query.payload):
             query.reply(reply)
         query.finish()
-        flush(runtime, transport)
+        self.flush()
 
+    def _on_reply(self, tag: str, _key: str, payload: bytes) -> None:
+        self.runtime.handle_reply(tag, payload)
+        self.flush()
+
+    def _on_done(self, tag: str) -> None:
+        self.runtime.handle_reply_done(tag)
+        self.flush()
+
+    def flush(self) -> None:
+        """Execute the runtime's queued actions on the transport."""
+        actions: list[Action] = self.runtime.drain()
+        transport = self.transport
+        for action in actions:
+            if isinstance(action, Publish):
+                transport.publish(action.key, action.payload)
+            elif isinstance(action, Request):
+                transport.request(
+                    action.key,
+                    action.payload,
+                    partial(self._on_reply, action.tag),
+                    partial(self._on_done, action.tag),
+                )
+            elif isinstance(action, Listen):
+                self.neighbours.update(action.peers)
+
+
+def attach(runtime: NodeRuntime, transport: Transport) -> Driver:
+    """Subscribe a runtime to its keys on a transport (single-threaded delivery); the
+    ``Driver`` returned flushes what the runtime asks for and follows its neighbours."""
+    driver = Driver(runtime, transport)
+    for expr in runtime.subscriptions():
+        transport.subscribe(expr, driver.on_sample)
     for key in runtime.queryables():
-        transport.serve(key, on_query)
+        transport.serve(key, driver.on_query)
+    return driver
 
 
 @dataclass
@@ -137,6 +148,7 @@ class _Swarm:
         self.data_dir, self.stored = data_dir, stored
         self.nodes: dict[int, NodeRuntime] = {}
         self.endpoints: dict[int, MemoryTransport] = {}
+        self.drivers: dict[int, Driver] = {}
         self.stores: dict[int, BlockStore] = {}
         self.down: set[int] = set()
         self.persisted: dict[int, set[bytes]] = {}
@@ -155,7 +167,7 @@ class _Swarm:
             config, self.genesis, crypto.dev_key(robot), store, optimiser=optimise
         )
         endpoint = self.bus.endpoint(robot)
-        attach(runtime, endpoint)
+        self.drivers[robot] = attach(runtime, endpoint)
         self.nodes[robot], self.endpoints[robot] = runtime, endpoint
         self.down.discard(robot)
         return runtime
@@ -176,7 +188,7 @@ class _Swarm:
         """Start ``robot`` again from its store; return how many persisted blocks it lacks."""
         runtime = self.start(robot)
         runtime.announce()
-        flush(runtime, self.endpoints[robot])
+        self.drivers[robot].flush()
         return sum(1 for h in self.persisted.get(robot, ()) if runtime.ledger.block(h) is None)
 
     def close(self) -> None:
@@ -379,7 +391,7 @@ def run_in_process(
         for robot in sorted(nodes):
             if robot not in swarm.down:
                 nodes[robot].finish()
-                flush(nodes[robot], publisher)
+                swarm.drivers[robot].flush()
         bus.deliver()
         report = wall = None
         if faults is not None:

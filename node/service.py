@@ -3,23 +3,39 @@
 Zenoh callbacks only put ``(kind, ...)`` tuples on a bounded inbox (``put_nowait``; a full inbox
 drops and counts, so zenoh's threads never stall). The loop thread takes them one at a time,
 hands them to the runtime, and executes the actions the runtime queued (publications and
-requests). Replies to our requests come back through the same inbox. On stop (SIGINT/SIGTERM
-or a ``finish`` control message) the runtime publishes its final map and status, the mempool is
-saved, and the session closes.
+requests). Replies to our requests come back through the same inbox.
+
+Neighbour-only delivery: a follower thread takes each proximity graph as it arrives (the callback
+also leaves it in a one-slot mailbox) and sets the per-neighbour subscribers of
+``node.transport.neighbours`` to its neighbours (``node.runtime.proximity.neighbours_in``), so
+the router sends this node only its neighbours' gossip. It runs ahead of the runtime loop, which
+may still be handling what arrived before that graph: a peer's gossip that arrived before the
+graph is handled while the runtime still has it in range, and nothing it sends after is queued.
+The runtime's ``Listen`` actions say the same, later; the service need not act on them. What a
+neighbour sent while subscribed and the runtime refuses as out of range all the same (sent
+between the graph's arrival and the undeclaration) is counted ``out_of_range_in_flight`` as
+well as ``dropped:out_of_range``.
+On stop (SIGINT/SIGTERM or a ``finish`` control message) the runtime publishes its final map
+and status, the mempool is saved, and the session closes.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
+from node.errors import DecodeError
+from node.messages import ProximityGraph, decode_message
 from node.runtime import NodeRuntime, Publish, Request
+from node.runtime.proximity import neighbours_in
 from node.transport.base import IncomingQuery
-from node.transport.zenoh_adapter import ZenohTransport
+from node.transport.neighbours import NeighbourSubscriptions
+from node.transport.zenoh_adapter import TransportError, ZenohTransport
 
 log = logging.getLogger("bftslam.node")
 
@@ -43,6 +59,42 @@ class NodeService:
         self.inbox: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=INBOX_SIZE)
         self.stats = ServiceStats()
         self._lock = threading.Lock()
+        self.neighbours = NeighbourSubscriptions(
+            transport, runtime.peer_subscriptions, self._on_peer_sample
+        )
+        self._graph = b""
+        self._graph_arrived = threading.Event()
+
+    def _on_sample(self, key: str, payload: bytes) -> None:
+        self._offer(("sample", key, payload))
+
+    def _on_peer_sample(self, key: str, payload: bytes) -> None:
+        self._offer(("peer", key, payload))
+
+    def _on_proximity(self, key: str, payload: bytes) -> None:
+        self._offer(("sample", key, payload))
+        self._graph = payload  # the follower takes the latest one
+        self._graph_arrived.set()
+
+    def _follow_graphs(self, stop: threading.Event) -> None:
+        """The follower thread: subscribe to the neighbours of each proximity graph as it
+        arrives, ahead of the runtime loop (which may be busy with what arrived before it)."""
+        robot, last_t = self.runtime.robot, -math.inf
+        while not stop.is_set():
+            if not self._graph_arrived.wait(0.2):
+                continue
+            self._graph_arrived.clear()
+            try:
+                graph = decode_message(self._graph)
+            except DecodeError:
+                continue  # the runtime counts it when its turn comes
+            if not isinstance(graph, ProximityGraph) or graph.t < last_t:
+                continue
+            last_t = graph.t
+            try:
+                self.neighbours.update(neighbours_in(graph, robot))
+            except TransportError as exc:
+                log.warning("robot %d: neighbour subscriptions: %s", robot, exc)
 
     def _offer(self, item: tuple[Any, ...]) -> None:
         try:
@@ -53,16 +105,21 @@ class NodeService:
 
     def start(self) -> None:
         """Declare subscriptions and queryables (callbacks only enqueue)."""
+        proximity = self.runtime.keys.swarm_topic("proximity")
+        follow = self.runtime.config.proximity_filter
         for expr in self.runtime.subscriptions():
-            self.transport.subscribe(
-                expr, lambda key, payload: self._offer(("sample", key, payload))
-            )
+            on_sample = self._on_proximity if follow and expr == proximity else self._on_sample
+            self.transport.subscribe(expr, on_sample)
         for key in self.runtime.queryables():
             self.transport.serve(key, lambda query: self._offer(("query", query)))
 
     def run(self, stop: threading.Event) -> None:
         """The runtime loop."""
         runtime = self.runtime
+        follower = threading.Thread(
+            target=self._follow_graphs, args=(stop,), name="neighbours", daemon=True
+        )
+        follower.start()
         runtime.announce()
         self._flush()
         while not stop.is_set():
@@ -76,6 +133,7 @@ class NodeService:
                 runtime.counters["runtime_errors"] += 1
                 log.exception("robot %d: error while handling %s", runtime.robot, item[0])
             self._flush()
+        follower.join()
         if not runtime.finished:
             runtime.finish()
         runtime.counters["inbox_dropped"] = self.stats.inbox_dropped
@@ -86,6 +144,12 @@ class NodeService:
         self.stats.handled += 1
         if kind == "sample":
             self.runtime.handle(item[1], item[2])
+        elif kind == "peer":  # a neighbour's gossip: it may have left range while queued
+            counters = self.runtime.counters
+            before = counters["dropped:out_of_range"]
+            self.runtime.handle(item[1], item[2])
+            if counters["dropped:out_of_range"] != before:
+                counters["out_of_range_in_flight"] += 1
         elif kind == "query":
             query: IncomingQuery = item[1]
             try:
@@ -110,6 +174,7 @@ class NodeService:
                     partial(self._offer, ("done", action.tag)),
                     timeout_s=5.0,
                 )
+            # Listen: the follower thread has subscribed to those neighbours already.
 
     def _on_reply(self, tag: str, _key: str, payload: bytes) -> None:
         self._offer(("reply", tag, payload))

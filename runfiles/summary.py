@@ -122,6 +122,11 @@ class RunSummary(JsonDocument):
     realtime_factor: float | None = None
     dropped: dict[str, int]
     dropped_total: int
+    out_of_range_deliveries: int = 0
+    """Peers' gossip the nodes refused as out of range (``dropped:out_of_range``): with
+    neighbour-only delivery, only what a neighbour sent before it left range and the node
+    handled after (``out_of_range_in_flight`` of them over Zenoh)."""
+    out_of_range_in_flight: int = 0
     recording: RecordingSummary | None = field(default=None, metadata=OMIT_NONE)
     faults: JsonObject | None = field(default=None, metadata=OMIT_NONE)
 

@@ -441,6 +441,8 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
         realtime_factor=duration_s / wall_s if duration_s and wall_s else None,
         dropped=dict(sorted(dropped.items())),
         dropped_total=sum(dropped.values()),
+        out_of_range_deliveries=dropped["dropped:out_of_range"],
+        out_of_range_in_flight=dropped["out_of_range_in_flight"],
         recording=RecordingSummary(
             file=str(data.path), messages=data.messages, skipped=dict(sorted(data.skipped.items()))
         ),

@@ -16,13 +16,13 @@ the optimiser. One module per job::
     proximity.py         Proximity: neighbours, the ``delay`` fault's ingress hold
     context.py           NodeContext: what the components share (ledger, clock, outbox, drops)
     ports.py             NodeStore, Optimiser: what the runtime needs from outside
-    config.py, actions.py  NodeConfig, Mode; Publish, Request
+    config.py, actions.py  NodeConfig, Mode; Publish, Request, Listen
 
 The runtime imports no SQLite, GTSAM nor Zenoh (``tests/architecture``). The public names are
 re-exported here.
 """
 
-from node.runtime.actions import Action, Publish, Request
+from node.runtime.actions import Action, Listen, Publish, Request
 from node.runtime.config import MODES, Mode, NodeConfig
 from node.runtime.ports import NodeStore, Optimiser
 from node.runtime.router import NodeRuntime, decode_broadcast
@@ -30,6 +30,7 @@ from node.runtime.router import NodeRuntime, decode_broadcast
 __all__ = [
     "MODES",
     "Action",
+    "Listen",
     "Mode",
     "NodeConfig",
     "NodeRuntime",

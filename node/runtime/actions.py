@@ -2,7 +2,9 @@
 
 The driver (``node.service`` over Zenoh, ``bftslam.inprocess`` on the in-memory bus) executes
 them in order: ``Publish`` puts bytes on a key, ``Request`` queries a key and feeds each reply
-back through ``NodeRuntime.handle_reply(tag, payload)``, then ``handle_reply_done(tag)``.
+back through ``NodeRuntime.handle_reply(tag, payload)``, then ``handle_reply_done(tag)``, and
+``Listen`` sets whose gossip reaches the node (``node.transport.neighbours``: the subscribers of
+``NodeRuntime.peer_subscriptions(peer)`` for exactly those peers).
 """
 
 from __future__ import annotations
@@ -27,4 +29,12 @@ class Request:
     tag: str
 
 
-Action = Publish | Request
+@dataclass(frozen=True, slots=True)
+class Listen:
+    """Receive the gossip of exactly ``peers`` from now on (our neighbours in the latest
+    proximity graph): subscribe to the peers that came into range, undeclare those that left."""
+
+    peers: frozenset[int]
+
+
+Action = Publish | Request | Listen

@@ -5,6 +5,11 @@ the router is about to handle (``held_back``). Outputs: ``in_range(robot)``, the
 came into range (``update``'s return, for mempool sync), and the held deliveries that are due
 (``due``, in arrival order; ``node.ingress``). Peer messages are processed only while the latest
 graph says the peer is in range, unless ``NodeConfig.proximity_filter`` is off.
+
+With the filter on, each change of the neighbour set is also told to the driver as a ``Listen``
+action (queued before anything the change causes, such as the rendezvous sync): the transport
+then delivers only the neighbours' gossip (``node.transport.neighbours``), and ``in_range`` is
+the second line, for what was already in flight when a peer left.
 """
 
 from __future__ import annotations
@@ -13,7 +18,13 @@ from typing import Any
 
 from node.ingress import HeldDeliveries
 from node.messages import ProximityGraph
+from node.runtime.actions import Listen
 from node.runtime.context import NodeContext
+
+
+def neighbours_in(graph: ProximityGraph, robot: int) -> frozenset[int]:
+    """The robots that ``graph`` puts in radio range of ``robot`` (never itself)."""
+    return frozenset(b if a == robot else a for a, b in graph.edges if robot in (a, b) and a != b)
 
 
 class Proximity:
@@ -33,12 +44,14 @@ class Proximity:
     def update(self, graph: ProximityGraph) -> list[int]:
         """Take a new proximity graph; return the peers that came into range, sorted."""
         self.delay_s = graph.delay_s
-        me = self._ctx.robot
-        neighbours = frozenset(
-            b if a == me else a for a, b in graph.edges if me in (a, b) and a != b
-        )
+        neighbours = neighbours_in(graph, self._ctx.robot)
+        if neighbours == self.neighbours:
+            return []
         arrived = neighbours - self.neighbours
         self.neighbours = neighbours
+        if self._filter:
+            self._ctx.outbox.append(Listen(neighbours))
+            self._ctx.counters["neighbour_changes"] += 1
         return sorted(arrived)
 
     def held_back(self, delivery: tuple[Any, ...]) -> bool:

@@ -13,7 +13,7 @@ Inputs::
     handle_reply(tag, payload)    one reply to a request we made; handle_reply_done(tag)
     finish()                      end of run: final optimisation and status
 
-Outputs: ``drain()`` returns the queued ``Publish`` and ``Request`` actions.
+Outputs: ``drain()`` returns the queued ``Publish``, ``Request`` and ``Listen`` actions.
 
 Routing: swarm topics (``clock``, ``proximity``, ``control``) are handled here; our own
 ``sensor`` goes to ``OwnOdometry`` (keyframes) and ``Proposer`` (measurements); a peer's
@@ -23,9 +23,11 @@ range in the field; the robot id in a gossip key is the publishing robot), and a
 of a ``delay`` fault (``Proximity``, ``node.ingress``). Replies tagged ``sync:<peer>`` go to
 ``ChainGossip``, ``keyframes:log`` to ``OwnOdometry``.
 
-Scheduling (``_tick``, on every ``ClockTick``): the own-transaction backlog retried, evidence
-of the equivocations seen put on chain, block production, then what ``Schedule`` says is due:
-own chunks signed, a head announcement, a status, the map optimised and published.
+Scheduling (``_tick``, on every ``ClockTick``): the rendezvous exchange with peers that came
+into range since the last tick (``ChainGossip.on_rendezvous``), the own-transaction backlog
+retried, evidence of the equivocations seen put on chain, block production, then what
+``Schedule`` says is due: own chunks signed, a head announcement, a status, the map optimised
+and published.
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ from node.runtime.pose_graph_relay import PoseGraphRelay
 from node.runtime.proposer import OwnBacklog, Proposer
 from node.runtime.proximity import Proximity
 from node.runtime.schedule import Schedule
+
+GOSSIP_TOPICS = ("tx", "block", "head", "posegraph")
+"""The topics of a peer's gossip that a node receives (``_handle_peer``)."""
 
 MAX_JSON_BYTES = 1 << 16
 """Largest ``control`` message accepted."""
@@ -127,6 +132,8 @@ class NodeRuntime:
             self.odometry.restore(store)
         self.proposer = Proposer(ctx, self.backlog, self.chain)
         self._schedule = Schedule(config)
+        self._arrived: set[int] = set()
+        """Peers that came into range since the last clock tick (``_meet_arrived``)."""
 
     # -- the context's changing state, as the runtime's own attributes ---------------------------
 
@@ -170,18 +177,25 @@ class NodeRuntime:
         return actions
 
     def subscriptions(self) -> list[str]:
-        """Key expressions the driver must subscribe to for this node."""
+        """Key expressions the driver must subscribe to for this node, for the whole run.
+
+        With the proximity filter on, peers' gossip is not among them: the runtime asks for it
+        peer by peer (``Listen`` actions, ``peer_subscriptions``); with it off, every robot's.
+        """
         k = self.keys
-        return [
+        static = [
             k.swarm_topic("clock"),
             k.swarm_topic("proximity"),
             k.swarm_topic("control"),
             k.robot(self.robot, "sensor"),
-            k.all_robots("tx"),
-            k.all_robots("block"),
-            k.all_robots("head"),
-            k.all_robots("posegraph"),
         ]
+        if self.config.proximity_filter:
+            return static
+        return static + [k.all_robots(topic) for topic in GOSSIP_TOPICS]
+
+    def peer_subscriptions(self, peer: int) -> list[str]:
+        """The keys of ``peer``'s gossip, subscribed to while it is our neighbour (``Listen``)."""
+        return [self.keys.robot(peer, topic) for topic in GOSSIP_TOPICS]
 
     def queryables(self) -> list[str]:
         """Keys the driver must serve for this node."""
@@ -337,17 +351,27 @@ class NodeRuntime:
             self.clock_seen = True
             if self.proximity.held:
                 self._release_held()
+            if self._arrived:
+                self._meet_arrived()
             self._tick()
         elif topic == "proximity":
             msg = decode_broadcast(payload)
             if not isinstance(msg, ProximityGraph):
                 ctx.drop("decode:proximity", "not a proximity graph")
                 return
-            for peer in self.proximity.update(msg):
-                self.chain.on_rendezvous(peer)
+            self._arrived.update(self.proximity.update(msg))
         elif topic == "control":
             self._handle_control(payload)
         # run / groundtruth are not for nodes
+
+    def _meet_arrived(self) -> None:
+        """The rendezvous exchange with the peers that came into range since the last tick
+        (and are still in range): one tick late, so that each of them has heard the same
+        proximity graph and subscribed to our gossip before we push our head and mempool."""
+        arrived, self._arrived = self._arrived, set()
+        for peer in sorted(arrived):
+            if peer in self.proximity.neighbours:
+                self.chain.on_rendezvous(peer)
 
     def _handle_control(self, payload: bytes) -> None:
         ctx = self.ctx

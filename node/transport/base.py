@@ -42,6 +42,14 @@ class IncomingQuery(Protocol):
 QueryHandler = Callable[[IncomingQuery], None]
 
 
+class Subscription(Protocol):
+    """A declared subscriber: ``undeclare`` stops its deliveries (idempotent)."""
+
+    def undeclare(self) -> None:
+        """No publication reaches this subscriber's handler once this returns."""
+        ...
+
+
 class Transport(Protocol):
     """Publish/subscribe plus queryables, the subset of Zenoh the node uses."""
 
@@ -49,8 +57,9 @@ class Transport(Protocol):
         """Publish ``payload`` on ``key``."""
         ...
 
-    def subscribe(self, key_expr: str, on_sample: SampleHandler) -> None:
-        """Call ``on_sample(key, payload)`` for every publication matching ``key_expr``."""
+    def subscribe(self, key_expr: str, on_sample: SampleHandler) -> Subscription:
+        """Call ``on_sample(key, payload)`` for every publication matching ``key_expr`` until
+        the returned subscription is undeclared (or the transport closed)."""
         ...
 
     def serve(self, key_expr: str, on_query: QueryHandler) -> None:

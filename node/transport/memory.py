@@ -1,9 +1,13 @@
 """An in-process bus on a simulated clock: the same node code as over Zenoh, in one thread.
 
-Delivery is FIFO and deterministic: a publication is delivered to every matching subscriber in
-subscription order; a request is answered by the queryable's handler and its replies are queued
-back to the requester like publications. Nothing here reads a clock or starts a thread, so a
-seeded in-process run is bit-reproducible.
+Delivery is FIFO and deterministic: a publication is queued for every subscriber matching its
+key when it is published, in the order of the endpoints' creation (then of their subscriptions),
+and delivered unless that subscriber was undeclared meanwhile (like a Zenoh subscriber: nothing
+reaches it once ``undeclare`` returned; ``unsubscribed`` counts what was lost so). Concrete key
+expressions are indexed by key and the route of each key is cached, so a publication costs its
+matching subscribers, not every subscriber of the bus. A request is answered by the
+queryable's handler and its replies are queued back to the requester like publications.
+Nothing here reads a clock or starts a thread, so a seeded in-process run is bit-reproducible.
 
 Key expressions follow Zenoh: ``*`` matches one chunk, ``**`` any number of chunks.
 
@@ -11,7 +15,7 @@ Faults: an endpoint may belong to a robot (``endpoint(robot)``). A ``link`` poli
 asked for every delivery between two different robots' endpoints (publications, queries and
 their replies; never the simulator's, a recorder's or a tap's): it drops the delivery or holds
 it for a delay in simulated seconds, released by ``advance(t)`` (the driver's clock). A closed
-endpoint (a killed node) receives nothing more.
+endpoint (a killed node) receives nothing more, not even what was queued for it.
 """
 
 from __future__ import annotations
@@ -48,6 +52,41 @@ def _match(expr: tuple[str, ...], key: tuple[str, ...]) -> bool:
     return False
 
 
+def _is_concrete(key_expr: str) -> bool:
+    return "*" not in key_expr
+
+
+class MemorySubscription:
+    """One subscriber of a ``MemoryBus`` (``node.transport.base.Subscription``)."""
+
+    __slots__ = ("_bus", "active", "endpoint", "expr", "handler", "order")
+
+    def __init__(
+        self,
+        bus: MemoryBus,
+        expr: str,
+        handler: SampleHandler,
+        endpoint: MemoryTransport,
+        order: tuple[int, int],
+    ) -> None:
+        self._bus, self.expr, self.handler, self.endpoint = bus, expr, handler, endpoint
+        self.order = order
+        self.active = True
+
+    def deliver(self, key: str, payload: bytes) -> None:
+        """Run the handler unless this subscriber was undeclared since the publication."""
+        if self.active:
+            self.handler(key, payload)
+        else:
+            self._bus.unsubscribed += 1
+
+    def undeclare(self) -> None:
+        """Stop deliveries, including those already queued (idempotent)."""
+        if self.active:
+            self.active = False
+            self._bus._remove(self)
+
+
 @dataclass
 class _MemoryQuery:
     key: str
@@ -70,8 +109,14 @@ class MemoryBus:
         drop: Callable[[str, bytes], bool] | None = None,
         link: LinkPolicy | None = None,
     ) -> None:
-        self._subscribers: list[tuple[str, SampleHandler, MemoryTransport]] = []
+        self._exact: dict[str, list[MemorySubscription]] = {}
+        self._wild: list[MemorySubscription] = []
         self._queryables: list[tuple[str, QueryHandler, MemoryTransport]] = []
+        self._query_routes: dict[str, list[tuple[QueryHandler, MemoryTransport]]] = {}
+        self._endpoints = 0
+        self._subscriptions = 0
+        self.unsubscribed = 0
+        """Queued deliveries lost because their subscriber was undeclared before their turn."""
         self._queue: deque[Callable[[], None]] = deque()
         self._drop = drop
         self.link = link
@@ -81,25 +126,62 @@ class MemoryBus:
         """Deliveries the link policy dropped."""
         self._held: list[tuple[float, int, MemoryTransport | None, Callable[[], None]]] = []
         self._held_seq = 0
-        self._routes: dict[str, list[tuple[SampleHandler, MemoryTransport]]] = {}
+        self._routes: dict[str, list[MemorySubscription]] = {}
 
     def endpoint(self, robot: int | None = None) -> MemoryTransport:
         """A new participant (``robot``: the node it carries, for the link policy)."""
-        return MemoryTransport(self, robot)
+        self._endpoints += 1
+        return MemoryTransport(self, robot, self._endpoints)
+
+    def _add(self, sub: MemorySubscription) -> None:
+        if _is_concrete(sub.expr):
+            self._exact.setdefault(sub.expr, []).append(sub)
+            self._routes.pop(sub.expr, None)
+        else:
+            self._wild.append(sub)
+            self._routes.clear()
+
+    def _remove(self, sub: MemorySubscription) -> None:
+        if _is_concrete(sub.expr):
+            subs = self._exact.get(sub.expr, [])
+            if sub in subs:
+                subs.remove(sub)
+            if not subs:
+                self._exact.pop(sub.expr, None)
+            self._routes.pop(sub.expr, None)
+        else:
+            if sub in self._wild:
+                self._wild.remove(sub)
+            self._routes.clear()
+
+    def subscriber_count(self) -> int:
+        """Subscribers declared now (a measure of what a publication may cost)."""
+        return len(self._wild) + sum(len(subs) for subs in self._exact.values())
+
+    def _route(self, key: str) -> list[MemorySubscription]:
+        route = self._routes.get(key)
+        if route is None:
+            route = [
+                *self._exact.get(key, ()),
+                *(s for s in self._wild if key_matches(s.expr, key)),
+            ]
+            route.sort(key=_order)
+            self._routes[key] = route
+        return route
 
     def _publish(self, source: MemoryTransport, key: str, payload: bytes) -> None:
         if self._drop is not None and self._drop(key, payload):
             return
-        routes = self._routes.get(key)
-        if routes is None:
-            routes = [(h, ep) for expr, h, ep in self._subscribers if key_matches(expr, key)]
-            self._routes[key] = routes
+        route = self._route(key)
         if self.link is None or source.robot is None:
-            for handler, _ in routes:
-                self._queue.append(partial(handler, key, payload))
+            self._queue.extend([partial(sub.deliver, key, payload) for sub in route])
             return
-        for handler, ep in routes:
-            self._send(self._delay(source, ep, key), ep, partial(handler, key, payload))
+        for sub in route:
+            self._send(
+                self._delay(source, sub.endpoint, key),
+                sub.endpoint,
+                partial(sub.deliver, key, payload),
+            )
 
     def _delay(self, source: MemoryTransport, dest: MemoryTransport, key: str) -> float | None:
         """The link policy's verdict for one delivery (0 between non-robot endpoints)."""
@@ -128,7 +210,10 @@ class MemoryBus:
         on_reply: ReplyHandler,
         on_done: Callable[[], None] | None,
     ) -> None:
-        targets = [(h, ep) for expr, h, ep in self._queryables if key_matches(expr, key)]
+        targets = self._query_routes.get(key)
+        if targets is None:
+            targets = [(h, ep) for expr, h, ep in self._queryables if key_matches(expr, key)]
+            self._query_routes[key] = targets
         remaining = [len(targets)]
 
         def answered(back: float | None, replies: list[bytes]) -> None:
@@ -188,24 +273,36 @@ class MemoryBus:
 class MemoryTransport:
     """One participant's view of a ``MemoryBus`` (implements ``node.transport.base.Transport``)."""
 
-    def __init__(self, bus: MemoryBus, robot: int | None = None) -> None:
+    def __init__(self, bus: MemoryBus, robot: int | None = None, number: int = 0) -> None:
         self._bus = bus
         self.robot = robot
+        self.number = number
+        """Creation order on the bus (the delivery order of endpoints)."""
         self.closed = False
+        self._subscriptions: list[MemorySubscription] = []
 
     def publish(self, key: str, payload: bytes) -> None:
         """Queue ``payload`` for every subscriber matching ``key``."""
         if not self.closed:
             self._bus._publish(self, key, payload)
 
-    def subscribe(self, key_expr: str, on_sample: SampleHandler) -> None:
-        """Register ``on_sample`` for ``key_expr``."""
-        self._bus._subscribers.append((key_expr, on_sample, self))
-        self._bus._routes.clear()
+    def subscribe(self, key_expr: str, on_sample: SampleHandler) -> MemorySubscription:
+        """Register ``on_sample`` for ``key_expr`` until the subscription is undeclared."""
+        bus = self._bus
+        bus._subscriptions += 1
+        sub = MemorySubscription(bus, key_expr, on_sample, self, (self.number, bus._subscriptions))
+        self._subscriptions = [s for s in self._subscriptions if s.active]
+        self._subscriptions.append(sub)
+        if not self.closed:
+            bus._add(sub)
+        else:
+            sub.active = False
+        return sub
 
     def serve(self, key_expr: str, on_query: QueryHandler) -> None:
         """Register a queryable."""
         self._bus._queryables.append((key_expr, on_query, self))
+        self._bus._query_routes.clear()
 
     def request(
         self,
@@ -220,12 +317,16 @@ class MemoryTransport:
             self._bus._request(self, key, payload, on_reply, on_done)
 
     def close(self) -> None:
-        """Leave the bus: our subscriptions and queryables go, held deliveries to us are dropped.
-
-        Deliveries already queued still run (a driver closes endpoints between steps, when the
-        queue is empty)."""
+        """Leave the bus: our subscriptions and queryables go, and with them every delivery
+        queued or held for us."""
         bus = self._bus
-        bus._subscribers = [s for s in bus._subscribers if s[2] is not self]
+        for sub in self._subscriptions:
+            sub.undeclare()
+        self._subscriptions = []
         bus._queryables = [q for q in bus._queryables if q[2] is not self]
-        bus._routes.clear()
+        bus._query_routes.clear()
         self.closed = True
+
+
+def _order(sub: MemorySubscription) -> tuple[int, int]:
+    return sub.order

@@ -233,6 +233,23 @@ class ZenohQuery:
             self._query = None
 
 
+class ZenohSubscription:
+    """A declared ``zenoh.Subscriber`` of a ``ZenohTransport`` (``base.Subscription``).
+
+    ``undeclare`` returns once zenoh undeclared it: no callback of it starts afterwards (one
+    already running on a zenoh thread may still finish). Idempotent; nothing after ``close``.
+    """
+
+    __slots__ = ("_entity", "_transport")
+
+    def __init__(self, transport: ZenohTransport, entity: Any) -> None:
+        self._transport, self._entity = transport, entity
+
+    def undeclare(self) -> None:
+        """Stop this subscriber's deliveries."""
+        self._transport._undeclare(self._entity)
+
+
 class ZenohTransport:
     """``Transport`` over one Zenoh session (opened in ``__init__``, closed by ``close``).
 
@@ -289,15 +306,19 @@ class ZenohTransport:
         except zenoh.ZError as exc:
             raise TransportError(f"publish on {key}: {one_line(exc)}") from None
 
-    def subscribe(self, key_expr: str, on_sample: SampleHandler) -> None:
-        """Call ``on_sample(key, payload)`` on a zenoh thread for every matching publication."""
+    def subscribe(self, key_expr: str, on_sample: SampleHandler) -> ZenohSubscription:
+        """Call ``on_sample(key, payload)`` on a zenoh thread for every matching publication,
+        until the returned subscription is undeclared (the router then stops routing
+        ``key_expr`` to this session)."""
         guard = _guarded("subscriber", self.stats, self._lock)
 
         @guard
         def handler(sample: Any) -> None:
             on_sample(str(sample.key_expr), sample.payload.to_bytes())
 
-        self._declare(lambda: self._session.declare_subscriber(key_expr, handler))
+        return ZenohSubscription(
+            self, self._declare(lambda: self._session.declare_subscriber(key_expr, handler))
+        )
 
     def serve(self, key_expr: str, on_query: QueryHandler) -> None:
         """Declare a queryable; ``on_query`` gets a ``ZenohQuery`` to reply and ``finish``."""
@@ -309,13 +330,26 @@ class ZenohTransport:
 
         self._declare(lambda: self._session.declare_queryable(key_expr, handler))
 
-    def _declare(self, declare: Callable[[], Any]) -> None:
+    def _declare(self, declare: Callable[[], Any]) -> Any:
         with self._lock:
             self._check_open()
             try:
-                self._entities.append(declare())
+                entity = declare()
             except zenoh.ZError as exc:
                 raise TransportError(f"zenoh declaration failed: {one_line(exc)}") from None
+            self._entities.append(entity)
+            return entity
+
+    def _undeclare(self, entity: Any) -> None:
+        """Undeclare one entity of ours (nothing after ``close``, which undeclared it)."""
+        with self._lock:
+            if self._closed or entity not in self._entities:
+                return
+            self._entities.remove(entity)
+        try:
+            entity.undeclare()
+        except zenoh.ZError as exc:
+            log.debug("undeclare: %s", one_line(exc))
 
     def request(
         self,

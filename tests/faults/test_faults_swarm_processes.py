@@ -137,3 +137,15 @@ def test_the_swarm_reconverges_after_the_delay_and_the_partition_heal(faulted_ru
         assert verdict.fault is None
         heads.add((verdict.ledger.head.hash, verdict.ledger.state.state_root()))
     assert len(heads) == 1
+
+
+def test_nodes_hear_only_their_neighbours_across_the_partition(faulted_run):
+    _, summary = faulted_run
+    # Each node subscribes to its neighbours' gossip as its first graph, the partition and the
+    # heal change them (the restarted node counts from its restart): the router sends it
+    # nothing else, so no gossip arrives from out of range. What a neighbour had sent before
+    # it left and the node handles after the graph is refused by the node's own check and
+    # counted as in flight.
+    assert summary["dropped"]["neighbour_changes"] >= 8
+    at_arrival = summary["out_of_range_deliveries"] - summary["out_of_range_in_flight"]
+    assert at_arrival == 0
