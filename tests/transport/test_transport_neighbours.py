@@ -3,7 +3,8 @@ never deliver an out-of-range peer's gossip; the runtime asks for them with ``Li
 
 from __future__ import annotations
 
-from bftslam.inprocess import SwarmSpec, attach, run_in_process
+from bftslam.inprocess import attach, run_in_process
+from bftslam.run_config import RunConfig
 from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
@@ -135,7 +136,7 @@ def test_attached_runtimes_on_the_bus_follow_the_proximity_graph() -> None:
 
 def test_an_in_process_run_delivers_nothing_out_of_range_and_still_validates() -> None:
     scenario = load_scenario("demo")  # robots meet at once, part in range, then move apart
-    spec = SwarmSpec(scenario, byzantine=(6, 7), attack="constant:9", seed=1, duration_s=300.0)
+    spec = RunConfig(scenario, byzantine=(6, 7), attack="constant:9", seed=1, duration_s=300.0)
     result = run_in_process(spec)
     assert sum(n.counters["dropped:out_of_range"] for n in result.nodes.values()) == 0
     assert sum(n.counters["neighbour_changes"] for n in result.nodes.values()) > 8
