@@ -436,6 +436,8 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                     endpoint,
                     "--port",
                     str(opts.dashboard_port),
+                    "--genesis",
+                    str(genesis_path),
                 ],
             )
         for robot, argv in argvs.items():

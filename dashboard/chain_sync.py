@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pydantic import ValidationError
 
 from dashboard.documents import BlockDoc
+from dashboard.inputs import Drop
 from dashboard.read_model import ReadModel
 from node.errors import DecodeError
 from node.keys import Keys
@@ -125,9 +126,17 @@ class ChainSync:
     def on_reply(self, robot: int, payload: bytes) -> None:
         """One reply of ``robot``'s queryable: decode it and merge it into the read model."""
         self._model.count_sync("replies")
+        trust = self._model.trust
         try:
             blocks = decode_sync_reply(payload, MAX_REPLY_TXS, MAX_REPLY_TX_BYTES)
+            if trust is not None:
+                for b in blocks:
+                    trust.verify(b)  # chain id, signer, signature: never merge a forged block
             docs = [BlockDoc.model_validate(block_to_json(b)) for b in blocks]
+        except Drop as exc:
+            self._model.count_sync("bad_replies")
+            self._model.count_drop(f"chain:{exc.reason}")
+            return
         except (DecodeError, ValidationError) as exc:
             self._model.count_sync("bad_replies")
             self._model.count_drop("chain:bad_reply")

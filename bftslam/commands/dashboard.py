@@ -30,6 +30,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--swarm", metavar="NAME", help="swarm id (required live)")
     add_zenoh_flags(p, mode_flag="--mode", mode_help="zenoh mode (default: client)")
     p.add_argument("--mcap", metavar="FILE", help="serve this recording instead of a live swarm")
+    p.add_argument(
+        "--genesis",
+        metavar="FILE",
+        help="the swarm's genesis: verify blocks, heads and statuses against it and keep state "
+        "only for its robots (default: trust what arrives)",
+    )
     p.add_argument("--host", default="127.0.0.1", help="HTTP address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="HTTP port (default 8000)")
     p.add_argument(
@@ -56,6 +62,17 @@ def run(args: argparse.Namespace) -> int:
             keys = Keys(args.swarm)
         except ValueError as exc:
             raise CliError(f"--swarm: {exc}") from exc
+    genesis = None
+    if args.genesis is not None:
+        from node.errors import GenesisError
+        from node.genesis import load_genesis
+
+        try:
+            genesis = load_genesis(args.genesis)
+        except GenesisError as exc:
+            raise CliError(f"--genesis: {exc}") from exc
+        if keys is not None and keys.swarm != genesis.swarm:
+            raise CliError(f"--genesis is swarm {genesis.swarm!r}, not {keys.swarm!r}")
     resources: tuple[Resource, ...] = ()
     closers: list[Callable[[], None]] = []
     if args.mcap is not None:
@@ -63,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise CliError(f"{path}: no such recording")
         try:
-            model = ReadModel.from_mcap(path, args.swarm)
+            model = ReadModel.from_mcap(path, args.swarm, genesis)
         except (OSError, ValueError) as exc:
             raise CliError(f"{path}: cannot read: {exc}") from exc
         print(f"serving {path}: {model.messages} messages, {len(model.node_ids())} nodes")
@@ -79,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             transport = ZenohTransport(settings)  # fails now (one line) if no router answers
         except TransportError as exc:
             raise transport_failure(exc) from exc
-        model = ReadModel(keys.swarm)
+        model = ReadModel(keys.swarm, genesis=genesis)
         live_keys = keys
         resources = (lambda: LiveFeed(transport, live_keys, model),)
         closers.append(transport.close)

@@ -10,12 +10,14 @@ from dashboard.canonical import MAX_CHAIN_BLOCKS
 from dashboard.chain_sync import ChainSync
 from dashboard.read_model import ReadModel
 from dashboard.service import LiveFeed
+from node.documents import RunInfo
 from node.keys import Keys
 from node.messages import ProximityGraph, encode_message
 from node.transport.memory import MemoryBus
 from node.wire import HeadAnnouncement
 
 KEYS = Keys("lab")
+RUN = RunInfo(swarm="lab", robots=4, byzantine=(3,), attack="constant")
 
 
 def _wait(predicate, timeout_s=5.0):
@@ -37,13 +39,13 @@ def test_live_feed_ingests_on_its_own_thread_and_closes_the_transport():
         publisher.publish(
             KEYS.swarm_topic("proximity"), encode_message(ProximityGraph(1.5, ((0, 1),)))
         )
-        publisher.publish(KEYS.swarm_topic("run"), json.dumps({"type": "run"}).encode())
+        publisher.publish(KEYS.swarm_topic("run"), json.dumps(RUN.to_json()).encode())
         publisher.publish("bftslam/other/run", b"{}")  # another swarm: not subscribed
         bus.deliver()
         assert _wait(lambda: model.messages == 2)
     assert closed == [True]
     assert model.proximity().edges == ((0, 1),)
-    assert model.run() == {"type": "run"}
+    assert model.run() == RUN
 
 
 def _pump(bus, predicate, timeout_s=20.0):
