@@ -364,8 +364,8 @@ def node_argvs(config: RunConfig, out: Path, genesis: Path, keys: Path) -> dict[
         raise SwarmOptionsError(str(exc)) from exc
 
 
-def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
-    """Run the swarm and evaluate it; return ``summary.json``'s content."""
+def check_options(opts: SwarmOptions) -> None:
+    """``SwarmOptionsError`` for numbers no swarm can run with (files are checked later)."""
     if not 3 <= opts.robots <= 64:
         raise SwarmOptionsError("--robots must be between 3 and 64")
     if not 0 <= opts.byzantine < opts.robots:
@@ -374,6 +374,11 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         raise SwarmOptionsError("--speed and --duration must be positive")
     if opts.seed < 0:
         raise SwarmOptionsError("--seed must be >= 0")
+
+
+def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
+    """Run the swarm and evaluate it; return ``summary.json``'s content."""
+    check_options(opts)
     scenario, layout = laid_out_scenario(opts)
     config = opts.run_config(scenario)
     schedule = config.faults
