@@ -6,7 +6,7 @@
 
     run = Swarm(robots=4, byzantine=1, attack="constant:9", duration_s=120.0).in_process()
     assert len(set(run.heads().values())) == 1  # every node on one chain
-    print(run.summary["ape"]["rmse"], run.reputations())
+    print(run.summary.ape.rmse, run.reputations())
 
 ``Swarm`` describes a run: the scenario, how many robots, how many of them Byzantine (the last
 ids) with which attack (``node.attacks``), the mode, the seed, the simulated duration and the
@@ -19,10 +19,10 @@ faults (``simulator.faults``). It runs two ways, with the same genesis and node 
   multicast scouting), recorded into ``out/run.mcap`` and evaluated (``bftslam.swarm``).
 
 Both return a ``SwarmRun``: every node's head, ledger (``node.ledger.Ledger``), the contract's
-reputations and each node's last map, plus the run's evaluation summary (``summary.json``'s
-document, ``bftslam.evaluation.run``). The pytest plugin ``bftslam.pytest_plugin`` (registered
-as a ``pytest11`` entry point) gives the fixtures ``bftslam_in_process`` and
-``bftslam_over_zenoh``.
+reputations, each node's last map and estimate document, and the run's evaluation: the typed
+``RunSummary`` of ``summary.json`` (``runfiles.summary``, built by ``bftslam.evaluation.run``).
+The pytest plugin ``bftslam.pytest_plugin`` (registered as a ``pytest11`` entry point) gives
+the fixtures ``bftslam_in_process`` and ``bftslam_over_zenoh``.
 
 Errors: ``SwarmOptionsError`` for a description no swarm can run (a bad scenario, attack or
 fault, a robot count outside 3..64), ``SwarmError`` for a process swarm that fails while
@@ -39,31 +39,30 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from bftslam.errors import SwarmError, SwarmOptionsError
-from bftslam.evaluation.run import RunData, default_node, evaluate, ingest, parse_estimate_poses
+from bftslam.evaluation.run import RunData, default_node, estimate_poses, evaluate, ingest
 from bftslam.inprocess import InProcessResult, run_in_process
 from bftslam.swarm import SwarmOptions, check_options, node_argvs, run_swarm
 from contracts.se2 import Pose2
+from node.documents import Estimate, RunInfo
 from node.errors import StoreError
 from node.genesis import Genesis, load_genesis
 from node.ledger import Ledger
 from node.runtime import Mode
 from node.store import BlockStore
 from runfiles.recording import read_run
+from runfiles.summary import RunSummary
 from simulator.errors import ScenarioError
 from simulator.faults import FaultSchedule, faults_from_list
 
 __all__ = [
     "Head",
     "Map",
-    "Summary",
+    "RunSummary",
     "Swarm",
     "SwarmError",
     "SwarmOptionsError",
     "SwarmRun",
 ]
-
-Summary = dict[str, Any]
-"""The run's evaluation summary (``summary.json``; see ``bftslam.evaluation.run``)."""
 
 Map = dict[int, dict[int, Pose2]]
 """A node's map: ``robot -> keyframe -> (x, y, theta)`` in its frame (metres, radians)."""
@@ -152,17 +151,18 @@ class Swarm:
             _fault_schedule(self.faults, self.robots)
             faults_file = _write_faults(Path(out) / "faults.toml", self.faults)
         summary = run_swarm(self.options(Path(out), speed, faults_file))
-        return _ProcessRun(self, Path(out), summary)
+        return _ProcessRun(self, Path(out), RunSummary.from_json(summary))
 
 
 class SwarmRun:
     """A finished run: what each node holds at the end, and the run's summary."""
 
-    def __init__(self, swarm: Swarm, genesis: Genesis, summary: Summary) -> None:
+    def __init__(self, swarm: Swarm, genesis: Genesis, summary: RunSummary) -> None:
         self.swarm = swarm
         self.genesis = genesis
         self.summary = summary
-        """The evaluation summary (``summary.json``): APE, coverage, loop closures, chain."""
+        """The evaluation (``summary.json``): APE, coverage, loop closures, reputation, chain
+        agreement and, with faults, the ``faults`` section."""
 
     @property
     def robots(self) -> tuple[int, ...]:
@@ -196,33 +196,33 @@ class SwarmRun:
 
     def map(self, robot: int) -> Map:
         """The last map node ``robot`` published (empty before its first optimisation)."""
-        estimate = self._estimate(robot)
-        if estimate is None:
-            return {}
-        return parse_estimate_poses(estimate, f"robot {robot}'s estimate")
+        estimate = self.estimate(robot)
+        return {} if estimate is None else estimate_poses(estimate)
 
-    def _estimate(self, robot: int) -> dict[str, Any] | None:
+    def estimate(self, robot: int) -> Estimate | None:
+        """The last estimate document node ``robot`` published (``None`` before its first)."""
         raise NotImplementedError
 
 
 class _InProcessRun(SwarmRun):
-    def __init__(self, swarm: Swarm, result: InProcessResult, summary: Summary) -> None:
+    def __init__(self, swarm: Swarm, result: InProcessResult, summary: RunSummary) -> None:
         super().__init__(swarm, result.genesis, summary)
         self.result = result
 
     def ledger(self, robot: int) -> Ledger:
         return self.result.nodes[robot].ledger
 
-    def _estimate(self, robot: int) -> dict[str, Any] | None:
-        return self.result.nodes[robot].latest_estimate_json
+    def estimate(self, robot: int) -> Estimate | None:
+        document = self.result.nodes[robot].latest_estimate_json
+        return None if document is None else Estimate.from_json(document)
 
 
 class _ProcessRun(SwarmRun):
-    def __init__(self, swarm: Swarm, out: Path, summary: Summary) -> None:
+    def __init__(self, swarm: Swarm, out: Path, summary: RunSummary) -> None:
         super().__init__(swarm, load_genesis(out / "genesis.json"), summary)
         self.out = out
         self._ledgers: dict[int, Ledger] = {}
-        self._estimates: dict[int, dict[str, Any]] | None = None
+        self._estimates: dict[int, Estimate] | None = None
 
     def ledger(self, robot: int) -> Ledger:
         if robot not in self._ledgers:
@@ -234,13 +234,13 @@ class _ProcessRun(SwarmRun):
                 raise SwarmError(f"node{robot}: {exc}") from exc
         return self._ledgers[robot]
 
-    def _estimate(self, robot: int) -> dict[str, Any] | None:
+    def estimate(self, robot: int) -> Estimate | None:
         if self._estimates is None:
             self._estimates = {}
             for topic, _, record in read_run(self.out / "run.mcap"):
                 parts = topic.split("/")
                 if len(parts) == 5 and parts[2] == "robot" and parts[4] == "estimate":
-                    self._estimates[int(parts[3])] = record
+                    self._estimates[int(parts[3])] = Estimate.from_json(record)
         return self._estimates.get(robot)
 
 
@@ -249,29 +249,29 @@ def _head(ledger: Ledger) -> Head:
     return Head(head.height, head.hash.hex())
 
 
-def _in_process_summary(opts: SwarmOptions, result: InProcessResult, data: RunData) -> Summary:
+def _in_process_summary(opts: SwarmOptions, result: InProcessResult, data: RunData) -> RunSummary:
     """The evaluation of an in-process run from the lowest honest robot's view, built as a
     recording of it would be (the nodes' final statuses and maps)."""
     byzantine = opts.byzantine_ids()
-    data.run = {
-        "mode": opts.mode,
-        "robots": opts.robots,
-        "byzantine": list(byzantine),
-        "attack": opts.attack if byzantine else None,
-        "duration_s": result.duration_s,
-        "seed": opts.seed,
-    }
+    data.run = RunInfo(
+        swarm=opts.swarm,
+        mode=opts.mode,
+        robots=opts.robots,
+        byzantine=byzantine,
+        attack=opts.attack if byzantine else None,
+        duration_s=result.duration_s,
+        seed=opts.seed,
+    )
     data.fault_report = result.faults
     nodes = result.nodes
     data.robots_seen |= set(nodes)
-    data.last_status = {r: n.status_json(full=False) for r, n in sorted(nodes.items())}
+    data.last_status = {r: n.documents.status(full=False) for r, n in sorted(nodes.items())}
     observer = default_node(data)
-    data.full_status[observer] = nodes[observer].status_json(full=True)
+    data.full_status[observer] = nodes[observer].documents.status(full=True)
     for robot, node in nodes.items():
         if node.latest_estimate_json is not None:
-            data.estimates[robot] = node.latest_estimate_json
-    summary: Summary = evaluate(data, observer).summary
-    return summary
+            data.estimates[robot] = Estimate.from_json(node.latest_estimate_json)
+    return evaluate(data, observer).summary
 
 
 def _toml_value(value: Any) -> str:

@@ -51,6 +51,8 @@ console = Console(stderr=True)
 
 RUN_INFO_PERIOD_S = 5.0
 """Wall seconds between re-publications of the run metadata."""
+FINISH_RESEND_S = 2.0
+"""Wall seconds between re-publications of the ``finish`` command until every node is done."""
 
 
 @dataclass(frozen=True)
@@ -535,20 +537,21 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 run_meta, faults={"schedule": schedule.describe(), "injected": faults.injected}
             )
             transport.publish(run_key, json.dumps(run_meta.to_json()).encode())
-        transport.publish(
-            keys.swarm_topic("control"),
-            json.dumps(
-                {
-                    "type": "control",
-                    "v": 1,
-                    "command": "finish",
-                    "t": watcher.sim_t,
-                    "wall_s": sim_wall,
-                }
-            ).encode(),
-        )
+        finish = json.dumps(
+            {"type": "control", "v": 1, "command": "finish", "t": watcher.sim_t, "wall_s": sim_wall}
+        ).encode()
+        resend = [0.0]
+
+        def finished() -> bool:
+            # A node restarted just before the end may not have subscribed yet when the finish
+            # was first published: say it again every FINISH_RESEND_S until every node is done.
+            if time.monotonic() >= resend[0]:
+                transport.publish(keys.swarm_topic("control"), finish)
+                resend[0] = time.monotonic() + FINISH_RESEND_S
+            return watcher.final >= set(range(opts.robots)) - (faults.down if faults else set())
+
         _wait(
-            lambda: watcher.final >= set(range(opts.robots)) - (faults.down if faults else set()),
+            finished,
             opts.finish_timeout(),
             supervisor,
             watcher,

@@ -23,9 +23,10 @@ def test_the_contract_keeps_the_byzantine_robot_out_of_the_honest_maps(secured):
     assert reputation[BYZANTINE] == 0
     assert all(reputation[r] > 0 for r in secured.honest)
     assert set(secured.map(0)) == {0, 1, 2}
-    closures = secured.summary["loop_closures"]
-    assert closures["validated"] > 0 and closures["byzantine_validated"] == 0
-    assert secured.summary["ape"]["rmse"] < 0.5
+    closures = secured.summary.loop_closures
+    assert closures.validated > 0 and closures.byzantine_validated == 0
+    assert secured.summary.ape.rmse is not None and secured.summary.ape.rmse < 0.5
+    assert secured.summary.reputation == reputation
 
 
 def test_heads_and_ledgers_agree(secured):
@@ -42,7 +43,7 @@ def test_heads_and_ledgers_agree(secured):
 def test_a_seed_reproduces_the_run(bftslam_in_process, secured):
     again = bftslam_in_process(robots=4, byzantine=1, attack="constant:9", duration_s=120.0)
     assert again.heads() == secured.heads()
-    assert again.summary["ape"] == secured.summary["ape"]
+    assert again.summary.deterministic_json() == secured.summary.deterministic_json()
 
 
 def test_faults_given_as_tables_kill_and_restart_a_node(bftslam_in_process):
@@ -54,7 +55,8 @@ def test_faults_given_as_tables_kill_and_restart_a_node(bftslam_in_process):
             {"t": 60.0, "action": "restart", "robots": [1]},
         ],
     )
-    [restart] = run.summary["faults"]["restarts"]
+    assert run.summary.faults is not None
+    [restart] = run.summary.faults["restarts"]
     assert restart["robot"] == 1 and restart["restarted_t"] == 60.0
     assert restart["persisted_blocks"] > 0 and restart["persisted_blocks_lost"] == 0
     assert run.heads()[1].height > restart["height_at_restart"]
@@ -81,4 +83,5 @@ def test_a_process_swarm_over_zenoh(bftslam_over_zenoh):
     assert len(set(heads.values())) == 1 and heads[0].height > 0
     assert run.reputations() == run.reputations(robot=2)
     assert set(run.map(0)) == {0, 1, 2}
-    assert run.summary["robots"] == 3 and run.summary["ape"]["count"] > 0
+    assert run.summary.robots == 3 and run.summary.ape.count > 0
+    assert run.estimate(0) is not None and run.estimate(0).final
