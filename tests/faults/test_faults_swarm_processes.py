@@ -149,3 +149,27 @@ def test_nodes_hear_only_their_neighbours_across_the_partition(faulted_run):
     assert summary["dropped"]["neighbour_changes"] >= 8
     at_arrival = summary["out_of_range_deliveries"] - summary["out_of_range_in_flight"]
     assert at_arrival == 0
+
+
+def test_a_node_restarted_just_before_the_end_still_finishes(tmp_path):
+    # The restarted process subscribes seconds after the run ends: the launcher must say
+    # `finish` again (before, it waited out the whole finish timeout, 600 s, then failed).
+    from bftslam.swarm import SwarmOptions, run_swarm
+
+    (tmp_path / "late.toml").write_text(
+        '[[fault]]\nt = 10.0\naction = "kill"\nrobots = [1]\n\n'
+        '[[fault]]\nt = 58.0\naction = "restart"\nrobots = [1]\n'
+    )
+    opts = SwarmOptions(
+        robots=3,
+        byzantine=0,
+        duration=60.0,
+        speed=20.0,
+        out=tmp_path / "run",
+        faults=str(tmp_path / "late.toml"),
+        dashboard_port=None,
+        finish_timeout_s=45.0,
+    )
+    summary = run_swarm(opts)  # SwarmError "timed out ... final map" without the resend
+    [restart] = summary["faults"]["restarts"]
+    assert restart["robot"] == 1 and restart["persisted_blocks_lost"] == 0
