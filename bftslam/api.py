@@ -5,8 +5,8 @@
     from bftslam.api import Swarm
 
     run = Swarm(robots=4, byzantine=1, attack="constant:9", duration_s=120.0).in_process()
-    assert len(set(run.heads().values())) == 1  # every node on one chain
-    print(run.summary.ape.rmse, run.reputations())
+    assert run.reputations()[3] == 0  # robot 3, the last id, is the Byzantine one
+    print(run.heads()[0], run.summary.ape.rmse)
 
 ``Swarm`` describes a run: the scenario, how many robots, how many of them Byzantine (the last
 ids) with which attack (``node.attacks``), the mode, the seed, the simulated duration and the
