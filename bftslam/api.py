@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -46,6 +47,7 @@ from contracts.se2 import Pose2
 from node.documents import Estimate, RunInfo
 from node.errors import StoreError
 from node.genesis import Genesis, load_genesis
+from node.keys import Keys
 from node.ledger import Ledger
 from node.runtime import Mode
 from node.store import BlockStore
@@ -154,7 +156,7 @@ class Swarm:
         return _ProcessRun(self, Path(out), RunSummary.from_json(summary))
 
 
-class SwarmRun:
+class SwarmRun(ABC):
     """A finished run: what each node holds at the end, and the run's summary."""
 
     def __init__(self, swarm: Swarm, genesis: Genesis, summary: RunSummary) -> None:
@@ -180,9 +182,9 @@ class SwarmRun:
         """The robots that are not Byzantine."""
         return tuple(r for r in self.robots if r not in self.byzantine)
 
+    @abstractmethod
     def ledger(self, robot: int) -> Ledger:
         """Node ``robot``'s ledger at the end of the run (read-only use)."""
-        raise NotImplementedError
 
     def heads(self) -> dict[int, Head]:
         """Every node's chain head."""
@@ -199,9 +201,9 @@ class SwarmRun:
         estimate = self.estimate(robot)
         return {} if estimate is None else estimate_poses(estimate)
 
+    @abstractmethod
     def estimate(self, robot: int) -> Estimate | None:
         """The last estimate document node ``robot`` published (``None`` before its first)."""
-        raise NotImplementedError
 
 
 class _InProcessRun(SwarmRun):
@@ -237,10 +239,11 @@ class _ProcessRun(SwarmRun):
     def estimate(self, robot: int) -> Estimate | None:
         if self._estimates is None:
             self._estimates = {}
+            keys = Keys(self.swarm.swarm)
             for topic, _, record in read_run(self.out / "run.mcap"):
-                parts = topic.split("/")
-                if len(parts) == 5 and parts[2] == "robot" and parts[4] == "estimate":
-                    self._estimates[int(parts[3])] = Estimate.from_json(record)
+                parsed = keys.parse(topic)
+                if parsed is not None and parsed[0] is not None and parsed[1] == "estimate":
+                    self._estimates[parsed[0]] = Estimate.from_json(record)
         return self._estimates.get(robot)
 
 
