@@ -42,6 +42,7 @@ from typing import Any, NamedTuple
 from bftslam.errors import SwarmError, SwarmOptionsError
 from bftslam.evaluation.run import RunData, default_node, estimate_poses, evaluate, ingest
 from bftslam.inprocess import InProcessResult, run_in_process
+from bftslam.run_config import last_ids
 from bftslam.swarm import SwarmOptions, check_options, node_argvs, run_swarm
 from contracts.se2 import Pose2
 from node.documents import Estimate, RunInfo
@@ -174,8 +175,7 @@ class SwarmRun(ABC):
     @property
     def byzantine(self) -> tuple[int, ...]:
         """The Byzantine robots (the last ``Swarm.byzantine`` ids)."""
-        n = len(self.robots)
-        return tuple(range(n - self.swarm.byzantine, n))
+        return last_ids(len(self.robots), self.swarm.byzantine)
 
     @property
     def honest(self) -> tuple[int, ...]:

@@ -189,11 +189,11 @@ def bench_inprocess(duration: float = 2400.0, robots: int = 8) -> dict[str, Any]
     (constant:9), secured: wall and CPU seconds, real-time factor, CPU per robot-second and the
     out-of-range deliveries the nodes dropped."""
     from bftslam.inprocess import run_in_process
-    from bftslam.run_config import RunConfig
+    from bftslam.run_config import RunConfig, last_ids
     from simulator.scenario import default_scenario
     from simulator.tiling import tiled_scenario
 
-    byzantine = tuple(range(robots - robots // 4, robots))
+    byzantine = last_ids(robots, robots // 4)
     spec = RunConfig(
         scenario=tiled_scenario(default_scenario(), robots),
         byzantine=byzantine,

@@ -30,6 +30,12 @@ from simulator.faults import FaultSchedule
 from simulator.scenario import Scenario
 
 
+def last_ids(robots: int, count: int) -> tuple[int, ...]:
+    """The Byzantine robots of a swarm of ``robots`` with ``count`` of them: the last ids (the
+    thesis's convention, everywhere a run is described by a count)."""
+    return tuple(range(robots - count, robots))
+
+
 @dataclass(frozen=True)
 class _Flag:
     """One node flag: the ``NodeArgs`` field it sets, its spelling and its help.

@@ -33,7 +33,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from bftslam.errors import SwarmError, SwarmOptionsError
-from bftslam.run_config import RunConfig
+from bftslam.run_config import RunConfig, last_ids
 from bftslam.swarm_faults import FaultRunner, load_fault_schedule
 from node import crypto
 from node.attacks import AttackError
@@ -95,7 +95,7 @@ class SwarmOptions:
 
     def byzantine_ids(self) -> tuple[int, ...]:
         """The last ``byzantine`` robot ids (thesis convention)."""
-        return tuple(range(self.robots - self.byzantine, self.robots))
+        return last_ids(self.robots, self.byzantine)
 
     def run_config(self, scenario: Scenario | None = None) -> RunConfig:
         """The run these flags describe (``scenario``: the laid-out scenario, when already

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from bftslam.run_config import last_ids
 from node.attacks import AttackError, parse_attack
 from simulator.errors import ScenarioError
 from simulator.faults import FaultError, FaultSchedule, faults_from_list, load_faults
@@ -103,7 +104,7 @@ class RunSpec:
     @property
     def byzantine_ids(self) -> tuple[int, ...]:
         """The Byzantine robot ids."""
-        return tuple(range(self.robots - self.byzantine, self.robots))
+        return last_ids(self.robots, self.byzantine)
 
     def describe(self) -> dict[str, Any]:
         """The spec as JSON (the scenario by name)."""
