@@ -14,7 +14,8 @@ libsodium; PGO times; in process >= 200x real time at 8 robots and CPU per robot
 robots <= 1.5x that at 8; ``bftslam swarm`` (one process per node) >= 40x real time at 8 robots,
 >= 20x at 16 and >= 10x at 32 (``--scale``) with CPU and RSS per node; 0 out-of-range
 deliveries per run; the demo's first validated loop closure on the dashboard within 180 s;
-the ``thesis`` suite under 10 minutes on 2 cores.
+the ``thesis`` suite under 10 minutes on 2 cores; an honest node's RSS grows by <= 50 MB under
+each flood of a Byzantine key (``bench_floods``; 120 s each in process, faster than a radio).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from bftslam.bench_contract import bench_incremental_vs_reference, bench_replay_throughput
+from bftslam.bench_floods import bench_floods
 from bftslam.bench_ledger import bench_signature_verification
 from bftslam.bench_pgo import bench_pgo
 
@@ -179,6 +181,25 @@ def measure_pgo(opts: BenchOptions) -> Measured:
         if key in p:
             lines.append(Line(label, f"{p[key]:.3f} s"))
     return Measured(dict(p), lines)
+
+
+def measure_floods(opts: BenchOptions) -> Measured:
+    """A Byzantine key floods one honest node in process (issue 12): RSS growth and CPU."""
+    seconds = 10.0 if opts.quick else 120.0
+    floods = bench_floods(seconds)
+    lines = []
+    for f in floods:
+        lines.append(
+            Line(
+                f"flood {f['flood']}: honest RSS growth over {seconds:.0f} s in process"
+                f" ({f['messages']:,} messages, {f['node_cpu_ms_per_message']:.2f} ms CPU each,"
+                f" chain extends after: {f['chain_extends_after']})",
+                f"{f['rss_growth_mb']:.1f} MB",
+                "<= 50 MB",
+                f["rss_growth_mb"] <= 50.0 and f["chain_extends_after"],
+            )
+        )
+    return Measured({"floods": floods}, lines)
 
 
 # -- in process --------------------------------------------------------------------------------
@@ -510,6 +531,7 @@ MEASUREMENTS: list[tuple[str, Measurement]] = [
     ("replay_engines", measure_replay_engines),
     ("block_verification", measure_block_verification),
     ("pgo", measure_pgo),
+    ("floods", measure_floods),
     ("inprocess", measure_inprocess),
     ("inprocess_scaling", measure_inprocess_scaling),
     ("swarm_8", _measure_swarm_of(8)),

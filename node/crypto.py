@@ -95,6 +95,8 @@ def verify(public_key: bytes, message: bytes, signature: bytes) -> bool:
     """
     if len(public_key) != PUBLIC_KEY_SIZE or len(signature) != SIGNATURE_SIZE:
         return False
+    if len(message) > MAX_MEMO_MESSAGE_BYTES:
+        return _verify_uncached(bytes(public_key), bytes(message), bytes(signature))
     return _verify_exact(bytes(public_key), bytes(message), bytes(signature))
 
 
@@ -104,11 +106,18 @@ def clear_verify_cache() -> None:
 
 
 VERIFY_CACHE_SIZE = 16384
-"""Triples remembered by ``verify`` (~ the transactions and chunks of a long 8-robot run)."""
+"""Triples remembered by ``verify`` (~ the transactions and headers of a long 8-robot run)."""
+MAX_MEMO_MESSAGE_BYTES = 512
+"""Longer messages (pose-graph chunks, large transactions) are verified without memo: the
+cache then holds at most ``VERIFY_CACHE_SIZE`` x ~0.8 KB (~13 MB) whatever a flood sends."""
 
 
 @functools.lru_cache(maxsize=VERIFY_CACHE_SIZE)
 def _verify_exact(public_key: bytes, message: bytes, signature: bytes) -> bool:
+    return _verify_uncached(public_key, message, signature)
+
+
+def _verify_uncached(public_key: bytes, message: bytes, signature: bytes) -> bool:
     try:
         nacl.signing.VerifyKey(public_key).verify(message, signature)
     except (nacl.exceptions.BadSignatureError, nacl.exceptions.CryptoError, ValueError):

@@ -315,11 +315,30 @@ class Ledger:
         """
         if tx.tx_id in self._mempool:
             return DUPLICATE
+        if tx.chain_id != self.genesis.genesis_hash:
+            return self._reject_tx("wrong_chain")
+        # Cheap refusals first: a flood at used, taken or far nonces costs no signature check.
+        refusal = self._nonce_refusal(tx)
+        if refusal is not None:
+            return self._reject_tx(refusal)
         try:
             verify_transaction(self.genesis, tx)
         except InvalidTransaction as exc:
             return self._reject_tx(exc.reason)
         return self._admit(tx)
+
+    def _nonce_refusal(self, tx: Transaction) -> str | None:
+        expected = self._state.next_nonce(tx.sender)
+        if tx.nonce < expected:
+            return "replay"
+        if tx.nonce > expected + self.max_nonce_ahead:
+            return "nonce_too_far"
+        slots = self._slots.get(tx.sender, {})
+        if tx.nonce in slots:
+            return "nonce_taken"
+        if len(slots) >= self.max_per_sender:
+            return "sender_quota"
+        return None
 
     def _admit(self, tx: Transaction) -> str:
         expected = self._state.next_nonce(tx.sender)

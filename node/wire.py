@@ -156,7 +156,14 @@ class PoseGraphChunk:
         return cls(chain_id, owner, first, tuple(entries), signature)
 
 
-@functools.lru_cache(maxsize=4096)
+CHUNK_DECODE_MEMO = 128
+"""Decoded chunks remembered. Each costs up to ~95 KB (its bytes and 256 decoded entries) and
+decoding precedes every check, so the memo stays small: ~12 MB whatever a flood sends (4,096
+held ~390 MB under a chunk flood, ``bench_floods``); the copies of one chunk that a process's
+nodes receive arrive together."""
+
+
+@functools.lru_cache(maxsize=CHUNK_DECODE_MEMO)
 def _decode_chunk_bytes(data: bytes) -> PoseGraphChunk:
     return PoseGraphChunk._decode(data)
 

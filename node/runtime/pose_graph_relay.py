@@ -24,9 +24,9 @@ from node.wire import PoseGraphChunk
 MAX_KEYFRAME_GAP = 4096
 """Keyframes a peer's chunk may skip beyond the end of that robot's chain we hold (about four
 hours of a robot's keyframes missed); a chunk further ahead is refused (``too_far``)."""
-MAX_KEYFRAMES_PER_ROBOT = 16384
-"""Keyframes of one peer robot held at most, in its chunks (``robot_full``; several times a
-day-long run's, about 14 MB of RAM at worst)."""
+MAX_KEYFRAMES_PER_ROBOT = 8192
+"""Keyframes of one peer robot held at most, in its chunks (``robot_full``): about 14 times a
+2400 s run's, and about 26 MB of an honest node's RSS at worst (measured, ``bench_floods``)."""
 
 
 def pose_graph_summary(graph: PoseGraph) -> tuple[tuple[int, int], ...]:

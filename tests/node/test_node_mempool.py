@@ -10,6 +10,7 @@ from __future__ import annotations
 from node_scenarios import genesis4, produce, seed, tx
 
 from contracts import LoopClosureProposal
+from node import crypto
 from node.ledger import Ledger
 from node.transaction import Transaction, make_proposal_tx
 
@@ -85,3 +86,23 @@ def test_a_filled_gap_is_included_before_it_expires() -> None:
     produce(ledger, txs=[flood_tx(0, 0)])
     assert ledger.state.next_nonce(BYZ) == 3
     assert ledger.expired_txs == 0
+
+
+def test_a_flood_at_taken_nonces_costs_no_signature_check() -> None:
+    """Refusals by nonce come before the signature: they neither cost a verification nor
+    fill the bounded cache of verified signatures with the flood's messages."""
+    ledger = Ledger(G)
+    assert ledger.add_transaction(flood_tx(1, 0)) == "accepted"
+    flood = [flood_tx(1, v) for v in range(1, 200)]
+    before = crypto._verify_exact.cache_info()
+    assert {ledger.add_transaction(t) for t in flood} == {"nonce_taken"}
+    after = crypto._verify_exact.cache_info()
+    assert (after.hits, after.misses) == (before.hits, before.misses)
+
+
+def test_long_messages_are_verified_without_memo() -> None:
+    message = bytes(range(256)) * 16  # a pose-graph chunk's size class
+    signature = crypto.sign(seed(0), message)
+    before = crypto._verify_exact.cache_info().currsize
+    assert crypto.verify(crypto.public_key(seed(0)), message, signature)
+    assert crypto._verify_exact.cache_info().currsize == before

@@ -98,3 +98,13 @@ def test_a_keyframe_far_beyond_our_chain_is_refused(tmp_path: Path) -> None:
         gap = own_odometry.MAX_KEYFRAME_GAP
         runtime.handle(KEYS.robot(0, "sensor"), keyframe(3 + gap))  # the largest gap allowed
         assert runtime.pose_graph.num_pending(0) == 1
+
+
+def test_the_chunk_decode_memo_is_small() -> None:
+    """Decoding precedes every check: a flood of distinct chunks, signed or not, must not be
+    kept (old main memoised 4,096 decoded chunks, ~390 MB)."""
+    from node import wire
+
+    for first in range(1, 300):
+        wire.PoseGraphChunk.decode(chunk(first * 7919))
+    assert wire._decode_chunk_bytes.cache_info().currsize <= 128
