@@ -15,6 +15,7 @@ its validated loop closures.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import math
 import struct
@@ -24,10 +25,19 @@ from enum import StrEnum
 from typing import TYPE_CHECKING, TypeVar
 
 from contracts.covariance import covariance_problem
+from contracts.cycles import cycle_gate
 from contracts.evidence import Contradiction, EvidenceLedger
-from contracts.params import ContractParams
+from contracts.odometry import OdometryCommitment, OdometryLog, commitment_problem
+from contracts.params import CHI2_3DOF_9999, ContractParams
 from contracts.proposal import LoopClosureProposal, Vertex
-from contracts.se2 import cycle_covariance, cycle_residual, mahalanobis_squared, wrap_angle
+from contracts.se2 import (
+    Matrix3,
+    Pose2,
+    cycle_covariance,
+    cycle_residual,
+    mahalanobis_squared,
+    wrap_angle,
+)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -342,6 +352,15 @@ class LoopClosureContract:
         """Precomputed triangle gates ``(new, q, r) -> holds`` (``contracts.batch``)."""
         self._credible: frozenset[int] = frozenset()
         self._tally_dirty = False
+        self.odometry: dict[int, OdometryLog] = {a: OdometryLog() for a in self.balances}
+        """Each robot's signed odometry (``commit_odometry``)."""
+        self._odometry_digest: dict[int, bytes] = {}
+        self._by_tail: dict[tuple[int, int], list[tuple[int, int]]] = {}
+        """``(sender, receiver)`` -> sorted ``(sender keyframe, index)``."""
+        self._by_head: dict[tuple[int, int], list[tuple[int, int]]] = {}
+        """``(sender, receiver)`` -> sorted ``(receiver keyframe, index)``."""
+        self._cycle_seen: set[tuple[int, ...]] = set()
+        """Triangles (sorted members) already gated by a search."""
 
     # -- queries -------------------------------------------------------------------------------
 
@@ -572,6 +591,9 @@ class LoopClosureContract:
         new_triangles, failed = self._cycles_with_evidence(record, scene, tail, head)
         for triangle in new_triangles:
             touched.update(triangle)
+        if params.odometry_cycles:
+            new_triangles += self._odometry_cycles(record, touched, failed)
+            self._index_pairs(record)
         out_edges = self._out_edges.setdefault((scene, tail), {})
         out_edges[head] = index
         self._in_edges.setdefault((scene, head), {})[tail] = index
@@ -619,6 +641,7 @@ class LoopClosureContract:
                     params,
                 )
             triangle = (q_index, r_index, index) if q_index < r_index else (r_index, q_index, index)
+            self._cycle_seen.add(triangle)
             if holds:
                 position = len(self.triangles)
                 self.triangles.append(triangle)
@@ -801,6 +824,165 @@ class LoopClosureContract:
                 self._refuse(record, RefusalReason.FLAGGED_SENDER, refused)
         self._credible = self._credible - {robot}
 
+    # -- signed odometry and cycles through it (contracts.odometry, contracts.cycles) ----------
+
+    def commit_odometry(self, commitment: OdometryCommitment) -> str | None:
+        """Extend ``commitment.robot``'s signed odometry; ``None`` when accepted, else why not
+        (``unknown_robot``, or ``contracts.odometry.commitment_problem``'s reason)."""
+        log = self.odometry.get(commitment.robot)
+        if log is None:
+            return "unknown_robot"
+        params = self.params
+        problem = commitment_problem(
+            commitment,
+            log.next_keyframe,
+            params.odometry_variance_floor,
+            params.odometry_variance_ceiling,
+            params.odometry_max_condition,
+        )
+        if problem is not None:
+            return problem
+        log.extend(commitment.entries)
+        digest = self._odometry_digest.get(commitment.robot, b"")
+        for increment, covariance in commitment.entries:
+            digest = hashlib.sha256(digest + struct.pack(">12d", *increment, *covariance)).digest()
+        self._odometry_digest[commitment.robot] = digest
+        return None
+
+    def _piece(self, record: LoopClosureRecord) -> tuple[Pose2, Matrix3]:
+        """A closure as a cycle piece; the sensor model's covariance when it carries none."""
+        p = record.proposal
+        if p.covariance is not None:
+            return p.transform, p.covariance
+        st, sr = self.params.sensor_sigma_translation, self.params.sensor_sigma_rotation
+        return p.transform, (st * st, 0.0, 0.0, 0.0, st * st, 0.0, 0.0, 0.0, sr * sr)
+
+    def _near(
+        self, table: dict[tuple[int, int], list[tuple[int, int]]], key: tuple[int, int], kf: int
+    ) -> list[int]:
+        """Indices of live closures in ``table[key]`` (sorted ``(keyframe, index)``) whose
+        keyframe is within ``max_odometry_span`` of ``kf``."""
+        rows = table.get(key)
+        if not rows:
+            return []
+        span = self.params.max_odometry_span
+        lo = bisect.bisect_left(rows, (kf - span, -1))
+        hi = bisect.bisect_right(rows, (kf + span, 2**62))
+        records = self.records
+        return [i for _, i in rows[lo:hi] if records[i].status is not Status.REFUSED]
+
+    def _odometry_cycles(
+        self, record: LoopClosureRecord, touched: set[int], failed: list[int]
+    ) -> list[Triangle]:
+        """Pairwise consistency and triangles of the new closure through signed odometry
+        (``contracts.cycles``): pairs tally agreement or dispute (a failed pair disputes both
+        closures, as a failed mutual pair), triangles of three senders add support or
+        contradictions. Only the ``max_cycle_candidates`` nearest candidates per robot are
+        gated, and only informative cycles decide."""
+        params, records = self.params, self.records
+        p = record.proposal
+        a_robot, a_kf, b_robot, b_kf = p.sender, p.sender_keyframe, p.receiver, p.receiver_keyframe
+        odom_a, odom_b = self.odometry.get(a_robot), self.odometry.get(b_robot)
+        if odom_a is None or odom_b is None:
+            return []
+        span, limit = params.max_odometry_span, params.max_cycle_candidates
+        chi2 = params.chi2_threshold if params.chi2_threshold > 0 else CHI2_3DOF_9999
+        sigma_max = params.cycle_sigma_max
+        piece_n = self._piece(record)
+        index = record.index
+        evidence = self.evidence
+        # Pairs: closures b2 -> a2 sent by B.
+        pairs = []
+        for m in self._near(self._by_tail, (b_robot, a_robot), b_kf):
+            q = records[m].proposal
+            if abs(q.receiver_keyframe - a_kf) > span:
+                continue
+            if q.sender_keyframe == b_kf and q.receiver_keyframe == a_kf and q.scene == p.scene:
+                continue  # the mutual pair, gated already
+            pairs.append((abs(q.sender_keyframe - b_kf) + abs(q.receiver_keyframe - a_kf), m))
+        for _, m in sorted(pairs)[:limit]:
+            q = records[m].proposal
+            seg_b = odom_b.segment(b_kf, q.sender_keyframe)
+            seg_a = odom_a.segment(q.receiver_keyframe, a_kf)
+            if seg_b is None or seg_a is None:
+                continue
+            holds = cycle_gate([piece_n, seg_b, self._piece(records[m]), seg_a], chi2, sigma_max)
+            if holds is None:
+                continue
+            evidence.tally_pair(a_robot, b_robot, holds)
+            self._tally_dirty = True
+            if not holds:
+                evidence.contradictions.append(Contradiction("pair", (m, index), index))
+                record.disputed = True
+                if not records[m].disputed:
+                    records[m].disputed = True
+                    touched.update(self._support_neighbours(m))
+        # Triangles: z2 = b2 -> c1 sent by B, z3 = c2 -> a2 sent by C.
+        accepted: list[Triangle] = []
+        for c_robot in sorted(self.odometry):
+            if c_robot in (a_robot, b_robot):
+                continue
+            z2s = self._near(self._by_tail, (b_robot, c_robot), b_kf)
+            if not z2s:
+                continue
+            z3s = self._near(self._by_head, (c_robot, a_robot), a_kf)
+            if not z3s:
+                continue
+            candidates = []
+            for j in z2s:
+                q = records[j].proposal
+                for k in z3s:
+                    r = records[k].proposal
+                    if abs(r.sender_keyframe - q.receiver_keyframe) > span:
+                        continue
+                    triangle = tuple(sorted((index, j, k)))
+                    if triangle in self._cycle_seen:
+                        continue
+                    cost = (
+                        abs(q.sender_keyframe - b_kf)
+                        + abs(r.sender_keyframe - q.receiver_keyframe)
+                        + abs(r.receiver_keyframe - a_kf)
+                    )
+                    candidates.append((cost, j, k, triangle))
+            if not candidates:
+                continue
+            odom_c = self.odometry[c_robot]
+            for _, j, k, triangle in sorted(candidates)[:limit]:
+                q, r = records[j].proposal, records[k].proposal
+                seg_b = odom_b.segment(b_kf, q.sender_keyframe)
+                seg_c = odom_c.segment(q.receiver_keyframe, r.sender_keyframe)
+                seg_a = odom_a.segment(r.receiver_keyframe, a_kf)
+                if seg_b is None or seg_c is None or seg_a is None:
+                    continue
+                pieces = [piece_n, seg_b, self._piece(records[j]), seg_c]
+                pieces += [self._piece(records[k]), seg_a]
+                holds = cycle_gate(pieces, chi2, sigma_max)
+                if holds is None:
+                    continue
+                self._cycle_seen.add(triangle)
+                t3: Triangle = triangle  # type: ignore[assignment]
+                if holds:
+                    position = len(self.triangles)
+                    self.triangles.append(t3)
+                    accepted.append(t3)
+                    touched.update(t3)
+                    for member in t3:
+                        self._triangles_of.setdefault(member, []).append(position)
+                else:
+                    position = len(evidence.contradictions)
+                    evidence.contradictions.append(Contradiction("triangle", t3, index))
+                    failed.append(position)
+                    for member in t3:
+                        self._failed_of.setdefault(member, []).append(position)
+        return accepted
+
+    def _index_pairs(self, record: LoopClosureRecord) -> None:
+        """Index the new closure by robot pair for the odometry-cycle search."""
+        p = record.proposal
+        key = (p.sender, p.receiver)
+        bisect.insort(self._by_tail.setdefault(key, []), (p.sender_keyframe, record.index))
+        bisect.insort(self._by_head.setdefault(key, []), (p.receiver_keyframe, record.index))
+
     # -- snapshots and digests -----------------------------------------------------------------
 
     def copy(self) -> LoopClosureContract:
@@ -820,6 +1002,11 @@ class LoopClosureContract:
         other._gate_cache = None
         other._credible = self._credible
         other._tally_dirty = self._tally_dirty
+        other.odometry = {k: v.copy() for k, v in self.odometry.items()}
+        other._odometry_digest = dict(self._odometry_digest)
+        other._by_tail = {k: list(v) for k, v in self._by_tail.items()}
+        other._by_head = {k: list(v) for k, v in self._by_head.items()}
+        other._cycle_seen = set(self._cycle_seen)
         return other
 
     def encode_state(self) -> bytes:
@@ -833,7 +1020,9 @@ class LoopClosureContract:
         (``contracts.evidence``): contradiction count u32, each ``member count u8, members
         u32...``; pair-tally count u32, each ``robot u32, robot u32, passed u32, failed u32``
         ascending; strike count u32, each ``robot u32, strikes u32``; flagged count u32, each
-        ``robot u32, at u32``.
+        ``robot u32, at u32``; then the signed odometry: robot count u32, each ``robot u32,
+        next keyframe u32, digest 32`` (the digest chains ``sha256(digest | 12 x f64)`` over
+        its increments and covariances).
         """
         parts = [struct.pack(">BI", STATE_ENCODING_VERSION, len(self.balances))]
         for account in sorted(self.balances):
@@ -874,6 +1063,11 @@ class LoopClosureContract:
         parts.append(struct.pack(">I", len(evidence.flagged)))
         for robot in sorted(evidence.flagged):
             parts.append(struct.pack(">II", robot, evidence.flagged[robot]))
+        parts.append(struct.pack(">I", len(self._odometry_digest)))
+        for robot in sorted(self._odometry_digest):
+            log = self.odometry[robot]
+            parts.append(struct.pack(">II", robot, log.next_keyframe))
+            parts.append(self._odometry_digest[robot])
         return b"".join(parts)
 
     def state_digest(self) -> bytes:

@@ -20,6 +20,10 @@ _FLOAT_FIELDS = (
     "sensor_sigma_rotation",
     "covariance_ratio",
     "max_condition",
+    "cycle_sigma_max",
+    "odometry_variance_floor",
+    "odometry_variance_ceiling",
+    "odometry_max_condition",
 )
 
 
@@ -49,6 +53,14 @@ class ContractParams:
       ``flag_min_accusers``: credible robots disputing a sender, and more than agree with it,
       before it is flagged; ``refute_witnesses``: distinct third parties whose conclusive
       failed cycles refute a proposal; ``strike_limit``: refuted proposals that flag a sender.
+    - ``odometry_cycles``: also close cycles through the robots' signed odometry
+      (``contracts.cycles``; needs ``negative_evidence``): pairwise consistency of two closures
+      of one robot pair by its two robots, and triangles of three robots whose keyframes are at
+      most ``max_odometry_span`` keyframes apart on each robot; a cycle counts only when its
+      translation standard deviations are at most ``cycle_sigma_max`` (m);
+      ``max_cycle_candidates``: nearest candidates examined per third robot.
+      ``odometry_variance_floor`` / ``_ceiling`` / ``odometry_max_condition``: sanity of a
+      committed increment's covariance (``contracts.covariance.variance_problem``).
     """
 
     security_threshold: int = 1
@@ -67,18 +79,30 @@ class ContractParams:
     flag_min_accusers: int = 3
     refute_witnesses: int = 2
     strike_limit: int = 3
+    odometry_cycles: bool = True
+    max_odometry_span: int = 200
+    cycle_sigma_max: float = 0.15
+    max_cycle_candidates: int = 8
+    odometry_variance_floor: float = 1e-12
+    odometry_variance_ceiling: float = 1.0
+    odometry_max_condition: float = 1e6
 
     @classmethod
     def thesis(cls, **overrides: Any) -> ContractParams:
         """The thesis's literal rules: triangles only, no negative evidence, no covariance
         floors or ceilings (a covariance must still be positive definite)."""
-        values: dict[str, Any] = {"negative_evidence": False, "covariance_ratio": 0.0}
+        values: dict[str, Any] = {
+            "negative_evidence": False,
+            "covariance_ratio": 0.0,
+            "odometry_cycles": False,
+        }
         values.update(overrides)
         return cls(**values)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.negative_evidence, bool):
-            raise ContractError("negative_evidence must be a boolean")
+        for name in ("negative_evidence", "odometry_cycles"):
+            if not isinstance(getattr(self, name), bool):
+                raise ContractError(f"{name} must be a boolean")
         for name in (
             "security_threshold",
             "initial_balance",
@@ -88,6 +112,8 @@ class ContractParams:
             "flag_min_accusers",
             "refute_witnesses",
             "strike_limit",
+            "max_odometry_span",
+            "max_cycle_candidates",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
@@ -121,6 +147,15 @@ class ContractParams:
                 raise ContractError(f"{name} must be in 1..65535")
         if not 1 <= self.strike_limit < 2**32:
             raise ContractError("strike_limit must be in 1..2**32-1")
+        for name in ("max_odometry_span", "max_cycle_candidates"):
+            if not 1 <= getattr(self, name) < 2**16:
+                raise ContractError(f"{name} must be in 1..65535")
+        if not self.cycle_sigma_max > 0:
+            raise ContractError("cycle_sigma_max must be positive")
+        if not 0 < self.odometry_variance_floor < self.odometry_variance_ceiling:
+            raise ContractError("need 0 < odometry_variance_floor < odometry_variance_ceiling")
+        if not self.odometry_max_condition > 3:
+            raise ContractError("odometry_max_condition must be > 3")
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready dict."""

@@ -157,7 +157,10 @@ class Genesis:
         initial_balance i64, stake i64, reward i64, sensor_sigma_translation f64,
         sensor_sigma_rotation f64, covariance_ratio f64, max_condition f64,
         negative_evidence u8, dispute_min_failures u16, flag_min_accusers u16,
-        refute_witnesses u16, strike_limit u32); block_period_s f64; signer_limit u16;
+        refute_witnesses u16, strike_limit u32, odometry_cycles u8, max_odometry_span u16,
+        cycle_sigma_max f64, max_cycle_candidates u16, odometry_variance_floor f64,
+        odometry_variance_ceiling f64, odometry_max_condition f64); block_period_s f64;
+        signer_limit u16;
         out_of_turn_delay_s f64; max_block_txs u32; max_tx_bytes u32; max_block_bytes u32;
         genesis_time f64; max_future_drift_s f64.
         """
@@ -171,7 +174,9 @@ class Genesis:
         w.f64(p.sensor_sigma_translation).f64(p.sensor_sigma_rotation)
         w.f64(p.covariance_ratio).f64(p.max_condition).u8(int(p.negative_evidence))
         w.u16(p.dispute_min_failures).u16(p.flag_min_accusers).u16(p.refute_witnesses)
-        w.u32(p.strike_limit)
+        w.u32(p.strike_limit).u8(int(p.odometry_cycles)).u16(p.max_odometry_span)
+        w.f64(p.cycle_sigma_max).u16(p.max_cycle_candidates).f64(p.odometry_variance_floor)
+        w.f64(p.odometry_variance_ceiling).f64(p.odometry_max_condition)
         w.f64(float(self.block_period_s)).u16(self.signer_limit)
         w.f64(float(self.out_of_turn_delay_s))
         w.u32(self.max_block_txs).u32(self.max_tx_bytes).u32(self.max_block_bytes)

@@ -1,4 +1,5 @@
-"""Ledger state: the loop-closure contract plus nonces and proposal provenance.
+"""Ledger state: the loop-closure contract (proposals and signed odometry) plus nonces and
+proposal provenance.
 
 ``state_root = sha256(version u8 | N u32 | N x (robot u16, next nonce u64) |
 [E u32 | E x (signer u16, height u64)] | contract.encode_state())`` with robots ascending; the
@@ -52,6 +53,12 @@ class LedgerState:
             raise InvalidTransaction("nonce_gap", f"nonce {tx.nonce} > {expected}")
         if tx.kind == TxKind.EQUIVOCATION_EVIDENCE:
             self._apply_evidence(tx)
+            return None
+        if tx.kind == TxKind.COMMIT_ODOMETRY:
+            self._root = None
+            self.nonces[tx.sender] = expected + 1
+            # A refused commitment (gap, overlap, bad covariance) changes nothing but the nonce.
+            self.contract.commit_odometry(tx.odometry())
             return None
         if tx.kind != TxKind.PROPOSE_LOOP_CLOSURE:  # pragma: no cover - verified before
             raise InvalidTransaction("unknown_kind")

@@ -16,6 +16,7 @@ from enum import IntEnum
 from functools import cached_property
 
 from contracts import LoopClosureProposal
+from contracts.odometry import OdometryCommitment
 from node import crypto
 from node.codec import Reader, Writer, decode_proposal, encode_proposal
 from node.errors import DecodeError, InvalidTransaction
@@ -32,6 +33,8 @@ class TxKind(IntEnum):
     """Transaction types; new kinds get new numbers (keyframe commitments, votes, ...)."""
 
     PROPOSE_LOOP_CLOSURE = 1
+    COMMIT_ODOMETRY = 2
+    """The sender's own odometry increments (``encode_odometry``; ``contracts.odometry``)."""
     EQUIVOCATION_EVIDENCE = 3
     """Two headers one signer signed on one parent (``node.evidence``)."""
 
@@ -95,6 +98,12 @@ class Transaction:
             raise DecodeError(f"transaction kind {int(self.kind)} has no proposal")
         return decode_proposal(self.payload)
 
+    def odometry(self) -> OdometryCommitment:
+        """Decode the payload of a ``COMMIT_ODOMETRY`` (``DecodeError`` if malformed)."""
+        if self.kind != TxKind.COMMIT_ODOMETRY:
+            raise DecodeError(f"transaction kind {int(self.kind)} has no odometry")
+        return decode_odometry(self.payload)
+
     @classmethod
     def decode(cls, data: bytes, max_size: int = DEFAULT_MAX_TX_BYTES) -> Transaction:
         """Strict inverse of ``encode``; raises only ``DecodeError``."""
@@ -116,6 +125,50 @@ class Transaction:
         signature = r.fixed(crypto.SIGNATURE_SIZE)
         r.finish()
         return cls(kind, chain_id, sender, nonce, payload, signature)
+
+
+MAGIC_ODOMETRY = 0x4F
+ODOMETRY_VERSION = 1
+MAX_ODOMETRY_ENTRIES = 32
+"""Increments per ``COMMIT_ODOMETRY`` (96 bytes each: the transaction stays under 4 KiB)."""
+
+
+def encode_odometry(c: OdometryCommitment) -> bytes:
+    """``magic 0x4F | version 1 | robot u16 | first keyframe u32 | count u16 | count x
+    (dx, dy, dtheta, 9 covariance entries row-major) f64``."""
+    if not 1 <= len(c.entries) <= MAX_ODOMETRY_ENTRIES:
+        raise ValueError(f"a commitment holds 1..{MAX_ODOMETRY_ENTRIES} increments")
+    w = Writer().u8(MAGIC_ODOMETRY).u8(ODOMETRY_VERSION)
+    w.u16(c.robot).u32(c.first_keyframe).u16(len(c.entries))
+    for increment, covariance in c.entries:
+        for v in (*increment, *covariance):
+            w.f64(float(v))
+    return w.getvalue()
+
+
+def decode_odometry(data: bytes) -> OdometryCommitment:
+    """Inverse of ``encode_odometry``; raises only ``DecodeError`` (finite floats only)."""
+    r = Reader(data)
+    r.header(MAGIC_ODOMETRY, (ODOMETRY_VERSION,))
+    robot, first, count = r.u16(), r.u32(), r.u16()
+    if not 1 <= count <= MAX_ODOMETRY_ENTRIES:
+        raise DecodeError(f"odometry commitment of {count} increments")
+    entries = []
+    for _ in range(count):
+        values = [r.f64() for _ in range(12)]
+        entries.append((tuple(values[:3]), tuple(values[3:])))
+    r.finish()
+    return OdometryCommitment(robot, first, tuple(entries))  # type: ignore[arg-type]
+
+
+def make_odometry_tx(
+    genesis: Genesis, seed: bytes, sender: int, nonce: int, commitment: OdometryCommitment
+) -> Transaction:
+    """A signed ``COMMIT_ODOMETRY`` transaction."""
+    tx = Transaction(
+        TxKind.COMMIT_ODOMETRY, genesis.genesis_hash, sender, nonce, encode_odometry(commitment)
+    )
+    return tx.signed(seed)
 
 
 def make_proposal_tx(
@@ -154,6 +207,13 @@ def verify_transaction(genesis: Genesis, tx: Transaction) -> None:
         except DecodeError as exc:
             raise InvalidTransaction("bad_payload", str(exc)) from exc
         if proposal.sender != tx.sender:
+            raise InvalidTransaction("sender_mismatch")
+    elif tx.kind == TxKind.COMMIT_ODOMETRY:
+        try:
+            commitment = tx.odometry()
+        except DecodeError as exc:
+            raise InvalidTransaction("bad_payload", str(exc)) from exc
+        if commitment.robot != tx.sender:
             raise InvalidTransaction("sender_mismatch")
     elif tx.kind == TxKind.EQUIVOCATION_EVIDENCE:
         from node.evidence import evidence_of  # node.evidence needs node.block, which needs us

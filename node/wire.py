@@ -24,7 +24,7 @@ from node import crypto
 from node.block import Block
 from node.codec import Reader, Writer, decode_proposal
 from node.errors import DecodeError
-from node.transaction import Transaction
+from node.transaction import Transaction, TxKind
 
 MAGIC_HEAD = 0x41
 MAGIC_POSEGRAPH = 0x47
@@ -253,7 +253,11 @@ def transaction_to_json(tx: Transaction) -> dict[str, Any]:
         "signature": tx.signature.hex(),
     }
     try:
-        out["proposal"] = decode_proposal(tx.payload).to_dict()
+        if tx.kind == TxKind.COMMIT_ODOMETRY:
+            c = tx.odometry()
+            out["odometry"] = {"first_keyframe": c.first_keyframe, "increments": len(c.entries)}
+        else:
+            out["proposal"] = decode_proposal(tx.payload).to_dict()
     except DecodeError as exc:
         out["payload_error"] = str(exc)
         out["payload"] = tx.payload.hex()

@@ -40,6 +40,13 @@ CONTRACT_PARAM_HELP = {
     "flag_min_accusers": "credible robots disputing a sender before it is flagged",
     "refute_witnesses": "distinct third parties of conclusive failed triangles that refute",
     "strike_limit": "refuted proposals that flag their sender",
+    "odometry_cycles": "1: also close cycles through the robots' signed odometry; 0: off",
+    "max_odometry_span": "keyframes a cycle may run along one robot's odometry",
+    "cycle_sigma_max": "metres: largest translation std of an odometry cycle that decides",
+    "max_cycle_candidates": "nearest odometry-cycle candidates examined per third robot",
+    "odometry_variance_floor": "smallest variance of a committed odometry increment",
+    "odometry_variance_ceiling": "largest variance of a committed odometry increment",
+    "odometry_max_condition": "largest condition number of an odometry covariance's correlation",
 }
 """Help of each ``ContractParams`` field's flag (``contract replay``, ``genesis``)."""
 
@@ -73,11 +80,12 @@ def contract_params_from_args(args: argparse.Namespace) -> ContractParams:
 def contract_params_from_values(values: dict[str, Any]) -> ContractParams:
     """``ContractParams(**values)`` with booleans given as 0 / 1; ``CliError`` if invalid."""
     values = dict(values)
-    flag = values.get("negative_evidence")
-    if flag is not None:
-        if flag not in (0, 1):
-            raise CliError("invalid contract parameter: negative_evidence must be 0 or 1")
-        values["negative_evidence"] = bool(flag)
+    for name in ("negative_evidence", "odometry_cycles"):
+        flag = values.get(name)
+        if flag is not None:
+            if flag not in (0, 1):
+                raise CliError(f"invalid contract parameter: {name} must be 0 or 1")
+            values[name] = bool(flag)
     try:
         return ContractParams(**values)
     except ContractError as exc:

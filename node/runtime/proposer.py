@@ -17,18 +17,26 @@ node through an ``AttackContext`` and never touches runtime state.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 
 from contracts import LoopClosureProposal
+from contracts.odometry import OdometryCommitment, OdometryEntry
 from node.attacks import AttackContext, BlockPlan, Injection
 from node.evidence import EquivocationEvidence, make_evidence_tx
 from node.messages import LoopClosureMeasurement
 from node.runtime.chain import ChainGossip
 from node.runtime.context import NodeContext
 from node.runtime.ports import NodeStore
-from node.transaction import Transaction, TxKind, make_proposal_tx
+from node.transaction import (
+    MAX_ODOMETRY_ENTRIES,
+    Transaction,
+    TxKind,
+    make_odometry_tx,
+    make_proposal_tx,
+)
 
 BACKLOG_VERDICTS = ("nonce_too_far", "sender_quota", "mempool_full")
 """Mempool verdicts on our own transactions that mean "not yet": they wait in the backlog."""
@@ -105,19 +113,33 @@ class OwnBacklog:
 class Proposer:
     """Signs and sends this node's proposals, produces its blocks, and hosts its attack."""
 
-    def __init__(self, ctx: NodeContext, backlog: OwnBacklog, chain: ChainGossip) -> None:
+    def __init__(
+        self,
+        ctx: NodeContext,
+        backlog: OwnBacklog,
+        chain: ChainGossip,
+        own_odometry: Callable[[], Mapping[int, OdometryEntry]] | None = None,
+    ) -> None:
         self._ctx = ctx
         self._backlog = backlog
         self._chain = chain
+        self._own_odometry = own_odometry
+        """Our own keyframe increments (``OwnOdometry``), committed by ``commit_odometry``."""
         config = ctx.config
         self.rng = np.random.default_rng([config.seed, config.robot])
         self.attack_memory: dict[str, Any] = {}  # the attack's scratch state (node.attacks)
         self.nonce = ctx.ledger.state.next_nonce(ctx.robot)
         self._reported = 0
         """Entries of ``ledger.equivocations`` already considered for evidence."""
+        log = ctx.ledger.state.contract.odometry.get(ctx.robot)
+        self.odometry_next = 1 if log is None else log.next_keyframe
+        """Our next keyframe to commit (``COMMIT_ODOMETRY``)."""
         for tx in (*ctx.ledger.mempool_transactions(), *backlog.pending):
             if tx.sender == ctx.robot:
                 self.nonce = max(self.nonce, tx.nonce + 1)
+                if tx.kind == TxKind.COMMIT_ODOMETRY:
+                    c = tx.odometry()  # admitted: it decodes
+                    self.odometry_next = max(self.odometry_next, c.first_keyframe + len(c.entries))
 
     def on_measurement(self, msg: LoopClosureMeasurement) -> None:
         """Our front end's loop closure: propose it (as the attack, if any, distorts it)."""
@@ -128,7 +150,39 @@ class Proposer:
         proposal = msg.to_proposal()
         if ctx.config.attack is not None:
             proposal = ctx.config.attack.distort(proposal, self.attack_context())
+        self.commit_odometry(full_only=False)  # our keyframes before the closure naming one
         self.propose(proposal)
+
+    def commit_odometry(self, full_only: bool = True) -> None:
+        """Commit our new contiguous keyframe increments (``COMMIT_ODOMETRY``, up to
+        ``MAX_ODOMETRY_ENTRIES`` each) when the contract closes cycles through odometry: the
+        contract can then check loop closures that share no keyframe (``contracts.cycles``).
+        ``full_only`` (the periodic call) commits full transactions only, so that odometry costs
+        one transaction per ``MAX_ODOMETRY_ENTRIES`` keyframes plus one per own proposal."""
+        ctx = self._ctx
+        if self._own_odometry is None or not ctx.genesis.contract_params.odometry_cycles:
+            return
+        entries = self._own_odometry()
+        committed = False
+        while self.odometry_next in entries:
+            first = self.odometry_next
+            if full_only and first + MAX_ODOMETRY_ENTRIES - 1 not in entries:
+                break
+            batch: list[OdometryEntry] = []
+            kf = first
+            while kf in entries and len(batch) < MAX_ODOMETRY_ENTRIES:
+                batch.append(entries[kf])
+                kf += 1
+            self._backlog.drain()
+            commitment = OdometryCommitment(ctx.robot, first, tuple(batch))
+            tx = make_odometry_tx(ctx.genesis, ctx.seed, ctx.robot, self.nonce, commitment)
+            if self._submit_tx(tx) is None:
+                return
+            self.odometry_next = kf
+            committed = True
+            ctx.counters["odometry_committed"] += len(batch)
+        if committed:
+            self._backlog.save_mempool()
 
     def propose(self, proposal: LoopClosureProposal) -> None:
         """Submit ``proposal``, persist the mempool, then run the attack's after-hook."""

@@ -130,7 +130,9 @@ class NodeRuntime:
         if store is not None:
             self.backlog.load(store)
             self.odometry.restore(store)
-        self.proposer = Proposer(ctx, self.backlog, self.chain)
+        self.proposer = Proposer(
+            ctx, self.backlog, self.chain, own_odometry=lambda: self.odometry.own.entries
+        )
         self._schedule = Schedule(config)
         self._arrived: set[int] = set()
         """Peers that came into range since the last clock tick (``_meet_arrived``)."""
@@ -411,6 +413,7 @@ class NodeRuntime:
         due = self._schedule.due(ctx.now)
         if due.sign_chunks:
             self.odometry.sign_chunks()
+            self.proposer.commit_odometry()
         if due.announce_head:
             self.chain.announce_head()
         if due.status is not None:

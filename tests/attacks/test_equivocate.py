@@ -6,6 +6,7 @@ from pathlib import Path
 
 from attack_harness import Swarm
 
+from contracts import ContractParams
 from node.block import EMPTY_ROOT
 from node.store import BlockStore
 
@@ -13,7 +14,11 @@ EQUIVOCATOR = 1
 
 
 def test_equivocation_is_detected_one_block_kept_and_evidence_recorded() -> None:
-    swarm = Swarm(4, {EQUIVOCATOR: "equivocate"})
+    # Which twin wins is a hash tie-break, so the scenario depends on the genesis hash: a
+    # contract parameter this scenario never uses (no odometry here) picks one where an empty
+    # twin beats a block with proposals.
+    salt = ContractParams(max_cycle_candidates=9)
+    swarm = Swarm(4, {EQUIVOCATOR: "equivocate"}, contract_params=salt)
     for i, (tail, head) in enumerate(((0, 1), (1, 2), (2, 0), (3, 0), (0, 2), (2, 3))):
         swarm.world.around((0.0, 0.0), range(4), keyframe=10 + i)
         swarm.advance(7.5)  # a schedule where an empty twin wins twice (hash tie-break)
