@@ -252,10 +252,124 @@ def bench_floods(seconds: float = 60.0, chain_blocks: int = 500) -> list[dict[st
     return [bench_flood(name, seconds, chain_blocks) for name in FLOODS]
 
 
+# -- live: a process swarm over Zenoh ------------------------------------------------------------
+
+
+class _RssSeries:
+    """Every second, the RSS (MB) of each ``bftslam node --id N`` process on this machine that
+    descends from this process: ``series[robot] = [(wall s, MB), ...]``."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.series: dict[int, list[tuple[float, float]]] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._start = time.monotonic()
+
+    def __enter__(self) -> _RssSeries:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        import os
+
+        me = os.getpid()
+        while not self._stop.wait(1.0):
+            for entry in os.scandir("/proc"):
+                if entry.name.isdigit():
+                    self._sample(int(entry.name), me)
+
+    def _sample(self, pid: int, me: int) -> None:
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            if b"node" not in argv or b"--id" not in argv or not self._descends(pid, me):
+                return
+            robot = int(argv[argv.index(b"--id") + 1])
+            status = Path(f"/proc/{pid}/status").read_text()
+        except (OSError, ValueError, IndexError):
+            return
+        for line in status.splitlines():
+            if line.startswith("VmRSS:"):
+                mb = int(line.split()[1]) / 1024.0
+                self.series.setdefault(robot, []).append((time.monotonic() - self._start, mb))
+
+    @staticmethod
+    def _descends(pid: int, ancestor: int) -> bool:
+        for _ in range(8):
+            try:
+                stat = Path(f"/proc/{pid}/stat").read_text()
+            except OSError:
+                return False
+            pid = int(stat.rsplit(")", 1)[1].split()[1])
+            if pid == ancestor:
+                return True
+            if pid <= 1:
+                return False
+        return False
+
+
+def bench_live_flood(
+    attack: str = "flood:8", duration: float = 600.0, speed: float = 5.0, robots: int = 4
+) -> dict[str, Any]:
+    """``bftslam swarm`` of ``robots`` processes, the last one Byzantine with ``attack``
+    (proximity filter off, so every node gets the whole flood): each honest node's RSS growth
+    from 20 s of wall time after its start to the end (MB), and the run's summary figures."""
+    from bftslam.swarm import SwarmOptions, run_swarm
+
+    with tempfile.TemporaryDirectory(prefix="bftslam-live-flood-") as tmp, _RssSeries() as rss:
+        started = time.monotonic()
+        summary = run_swarm(
+            SwarmOptions(
+                robots=robots,
+                byzantine=1,
+                attack=attack,
+                duration=duration,
+                speed=speed,
+                out=Path(tmp) / "swarm",
+                seed=1,
+                dashboard_port=None,
+                no_proximity_filter=True,
+            )
+        )
+        wall = time.monotonic() - started
+    growth = {}
+    for robot, points in sorted(rss.series.items()):
+        if robot == robots - 1 or not points:
+            continue
+        t0 = points[0][0]
+        base = next((mb for t, mb in points if t >= t0 + 20.0), points[0][1])
+        growth[robot] = {
+            "rss_at_20s_mb": round(base, 1),
+            "rss_max_mb": round(max(mb for _, mb in points), 1),
+            "growth_mb": round(max(mb for _, mb in points) - base, 1),
+            "wall_s_sampled": round(points[-1][0] - t0, 1),
+        }
+    return {
+        "attack": attack,
+        "robots": robots,
+        "duration_s": duration,
+        "speed": speed,
+        "wall_s": round(wall, 1),
+        "honest_rss": growth,
+        "summary": {k: v for k, v in summary.items() if not isinstance(v, (list, dict))},
+        "summary_keys": sorted(summary),
+    }
+
+
 if __name__ == "__main__":  # pragma: no cover - a manual run
     import json
     import sys
 
+    if sys.argv[1:2] == ["live"]:
+        attack = sys.argv[2] if len(sys.argv) > 2 else "flood:8"
+        sim_s = float(sys.argv[3]) if len(sys.argv) > 3 else 600.0
+        print(json.dumps(bench_live_flood(attack, sim_s)), flush=True)
+        raise SystemExit(0)
     secs = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
     names = sys.argv[2:] or list(FLOODS)
     for flood in names:

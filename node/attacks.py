@@ -10,7 +10,7 @@ hook                   called                                       overridden b
 ``distort``            on each own measurement, before signing it   constant, random, collude,
                                                                     swap
 ``after_transaction``  after each own proposal was signed and sent  replay, sybil
-``before_block``       on each clock tick, before block production  spam
+``before_block``       on each clock tick, before block production  spam, flood
 ``produce``            on each block the node built, before import  forge, equivocate
 =====================  ===========================================  ==========================
 
@@ -78,6 +78,13 @@ reproducible. What each kind does, and what the honest nodes do about it (``test
   visit, and then the cycle residual is the displacement between the two visits: refused by
   the geometric gate unless the two keyframes coincide within its tolerances (0.5 m,
   0.08 rad), when the edge is as good as true.
+- ``flood[:R]``: resource floods with the node's valid key (issue 12): on every clock tick,
+  ``R`` (default 8) each of signed transactions at random nonces of its window (many per
+  nonce), blocks with a false state root on random canonical parents, valid empty twins on
+  them, and full pose-graph chunks at random first keyframes. Honest nodes stay bounded
+  (``docs/security.md``): ``tx:nonce_taken|nonce_too_far``, ``block:bad_state_root`` (at most a
+  checkpoint interval of re-execution each), ``block:equivocation_cap``, evidence of the twins
+  on chain, ``posegraph:too_far``.
 """
 
 from __future__ import annotations
@@ -91,12 +98,13 @@ import numpy as np
 
 from contracts import LoopClosureProposal, Status
 from contracts.se2 import IDENTITY, Pose2, se2_compose, se2_inverse
-from node import crypto
+from node import consensus, crypto
 from node.block import EMPTY_ROOT, Block, BlockHeader
 from node.errors import NodeError
 from node.genesis import Genesis
 from node.ledger import Ledger
 from node.transaction import Transaction, make_proposal_tx
+from node.wire import MAX_CHUNK_KEYFRAMES, PoseGraphChunk
 
 ATTACK_KINDS = (
     "constant",
@@ -108,6 +116,7 @@ ATTACK_KINDS = (
     "equivocate",
     "replay",
     "swap",
+    "flood",
 )
 MAX_COUNT = 256
 """Upper bound of the count parameters (spam rate, sybils, replayed transactions)."""
@@ -455,6 +464,58 @@ class Equivocate(Attack):
         return BlockPlan(keep=(block, Block(twin, ())))
 
 
+@dataclass(frozen=True, slots=True)
+class Flood(Attack):
+    """Transactions, bad and twin blocks and chunks as fast as the clock ticks (module doc)."""
+
+    kind: ClassVar[str] = "flood"
+    rate: int
+    spec: str = ""
+
+    def before_block(self, ctx: AttackContext) -> Injection:
+        """``rate`` of each flood message, signed with the node's key."""
+        g, ledger, rng = ctx.genesis, ctx.ledger, ctx.rng
+        others = [r for r in g.authority_ids if r != ctx.robot] or [ctx.robot]
+        tick = ctx.memory.get("flood_ticks", 0)
+        ctx.memory["flood_ticks"] = tick + 1
+        payloads: list[tuple[str, bytes]] = []
+        base = ledger.state.next_nonce(ctx.robot)
+        for i in range(self.rate):
+            nonce = base + int(rng.integers(0, 2 * ledger.max_nonce_ahead + 1))
+            proposal = LoopClosureProposal(
+                f"flood-{ctx.robot}-{tick}-{i}", ctx.robot, 1, others[i % len(others)], 2,
+                (1.0, 0.0, 0.0),
+            )  # fmt: skip
+            payloads.append(
+                ("tx", make_proposal_tx(g, ctx.seed, ctx.robot, nonce, proposal).encode())
+            )
+            parent = ledger.canonical_block(int(rng.integers(0, ledger.head.height + 1)))
+            if parent is not None:
+                for root in (bytes(rng.bytes(32)), parent.header.state_root):
+                    header = BlockHeader(
+                        version=parent.header.version,
+                        chain_id=g.genesis_hash,
+                        height=parent.height + 1,
+                        parent_hash=parent.hash,
+                        timestamp_ms=parent.header.timestamp_ms + g.block_period_ms + 1 + i,
+                        signer=ctx.robot,
+                        difficulty=consensus.expected_difficulty(g, parent.height + 1, ctx.robot),
+                        tx_root=EMPTY_ROOT,
+                        state_root=root,
+                    ).signed(ctx.seed)
+                    payloads.append(("block", Block(header, ()).encode()))
+            first = int(rng.integers(1, 2**32 - MAX_CHUNK_KEYFRAMES))
+            chunk = PoseGraphChunk(g.genesis_hash, ctx.robot, first, _FLOOD_ENTRIES)
+            payloads.append(("posegraph", chunk.signed(ctx.seed).encode()))
+        ctx.counters["attack:flood_messages"] += len(payloads)
+        return Injection(payloads=tuple(payloads))
+
+
+_FLOOD_ENTRIES = (
+    ((0.5, 0.0, 0.0), (0.01, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.001)),
+) * MAX_CHUNK_KEYFRAMES
+
+
 # -- parsing -------------------------------------------------------------------------------------
 
 _DEFAULTS: dict[str, float] = {
@@ -465,6 +526,7 @@ _DEFAULTS: dict[str, float] = {
     "sybil": 3,
     "replay": 8,
     "swap": 9,
+    "flood": 8,
 }
 
 
@@ -502,6 +564,8 @@ def parse_attack(spec: str | None, group: Sequence[int] | None = None) -> Attack
         return Sybil(count, spec)
     if kind == "replay":
         return Replay(count, spec)
+    if kind == "flood":
+        return Flood(count, spec)
     return Swap(count, spec)
 
 
