@@ -140,6 +140,7 @@ class Ledger:
         max_equivocations: int = 256,
         max_capped: int = 64,
         orphan_ttl_ms: int = 120_000,
+        reexec_budget: int | None = None,
     ) -> None:
         self.genesis = genesis
         self.state_cache_size = state_cache_size
@@ -158,6 +159,11 @@ class Ledger:
         """Canonical heights whose post-state is kept for good, so that the state of any
         canonical block is at most this many re-executions away."""
         self.max_invalid_memo = max_invalid_memo
+        self.reexec_budget = 4 * checkpoint_interval if reexec_budget is None else reexec_budget
+        """Ancestor re-executions one signer's blocks may cost before a refill: a token bucket
+        per signer holding at most this many, refilled by ``checkpoint_interval`` per block
+        period of local time. A block whose parent's state is not at hand and costs more than
+        its signer holds is refused (``reexec_budget``, not remembered: it may come again)."""
         self.max_twins = max_twins
         """Blocks one signer may have in the tree on one parent: the first and, as evidence,
         one twin. More are refused (``equivocation_cap``) and held (``max_capped``) in case a
@@ -195,6 +201,8 @@ class Ledger:
         self._twins: dict[tuple[int, bytes], int] = {}
         """``(signer, parent hash)`` -> blocks of that signer on that parent in the tree."""
         self._capped: OrderedDict[bytes, Block] = OrderedDict()
+        self._reexec_tokens: dict[int, tuple[float, int]] = {}
+        """Signer -> (tokens, local time of the last refill) of the re-execution budget."""
         """Blocks refused by the twin cap, by hash (least recent first)."""
         self.rejected_blocks: dict[str, int] = {}
         self.rejected_txs: dict[str, int] = {}
@@ -544,6 +552,7 @@ class Ledger:
                 while len(self._capped) > self.max_capped:
                     self._capped.popitem(last=False)
                 raise InvalidBlock("equivocation_cap", f"robot {header.signer} on this parent")
+            self._charge_reexecution(header.signer, parent.hash, now_ms)
             state = self._execute(block, self._state_at(parent.hash), verify=True)
             if state.state_root() != header.state_root:
                 raise InvalidBlock("bad_state_root")
@@ -640,6 +649,35 @@ class Ledger:
         self._cache.move_to_end(block_hash)
         while len(self._cache) > self.state_cache_size:
             self._cache.popitem(last=False)
+
+    def _charge_reexecution(self, signer: int, parent_hash: bytes, now_ms: int) -> None:
+        """Take the ancestor re-executions ``parent_hash``'s state needs from ``signer``'s
+        budget (``reexec_budget``); ``InvalidBlock("reexec_budget")`` when it holds too few."""
+        cost = self._reexecution_cost(parent_hash)
+        if cost == 0:
+            return
+        cap = self.reexec_budget
+        tokens, last = self._reexec_tokens.get(signer, (float(cap), now_ms))
+        refill = max(0, now_ms - last) * self.checkpoint_interval / self.genesis.block_period_ms
+        tokens = min(float(cap), tokens + refill)
+        if cost > tokens:
+            self._reexec_tokens[signer] = (tokens, now_ms)
+            raise InvalidBlock("reexec_budget", f"robot {signer}: {cost} re-executions")
+        self._reexec_tokens[signer] = (tokens - cost, now_ms)  # a time going back: no refill
+
+    def _reexecution_cost(self, block_hash: bytes) -> int:
+        """Blocks ``_state_at(block_hash)`` would re-execute (0 when its state is at hand)."""
+        cost = 0
+        cursor = block_hash
+        while not (
+            cursor == self._canonical[-1]
+            or cursor == self._genesis_hash
+            or cursor in self._cache
+            or cursor in self._checkpoints
+        ):
+            cost += 1
+            cursor = self._nodes[cursor].block.header.parent_hash
+        return cost
 
     def _checkpoint(self, info: BlockInfo, state: LedgerState) -> None:
         """Keep the post-state of a new canonical head at a checkpoint height for good."""
@@ -765,10 +803,12 @@ class Ledger:
         return [self.import_block(b, now_ms) for b in blocks]
 
 
-_UNMEMOISED = frozenset({"timestamp", "bad_tx_root", "too_large", "equivocation_cap"})
+_UNMEMOISED = frozenset(
+    {"timestamp", "bad_tx_root", "too_large", "equivocation_cap", "reexec_budget"}
+)
 """Refusals not remembered: a future timestamp becomes valid as time passes, a block whose
-transactions do not match its header's tx root says nothing about that header, and a capped
-twin may be connected later (``_connect_capped``)."""
+transactions do not match its header's tx root says nothing about that header, a capped
+twin may be connected later (``_connect_capped``) and a budget refills."""
 
 
 def _memo_key(block: Block) -> bytes:

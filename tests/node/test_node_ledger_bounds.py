@@ -191,3 +191,46 @@ def test_a_sync_reply_fits_what_the_requester_accepts(
         follower.import_blocks(got, FAR)
     assert follower.head.hash == long_chain.head.hash
     assert truncated > 0
+
+
+def test_re_execution_is_budgeted_per_signer(
+    long_chain: Ledger, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A flood of blocks on deep parents, each needing re-execution of ancestors, costs one
+    signer at most its budget (then a refill per block period); a block on the head or on a
+    cached state costs nothing, so honest traffic never meets the budget."""
+    ledger = replica(long_chain, state_cache_size=8)
+    now = long_chain.head.timestamp_ms + 1000
+    flood = [bad_root_on_fast(long_chain, p, signer=3) for p in range(150, 30, -4)]
+    calls = executions(monkeypatch)
+    reasons = [ledger.import_block(b, now).reason for b in flood]
+    assert "reexec_budget" in reasons
+    budget = ledger.reexec_budget
+    assert len(calls) - reasons.count("bad_state_root") <= budget  # ancestors re-executed
+    # the budget refills with time, and a refused block is not remembered as invalid
+    refused = flood[reasons.index("reexec_budget")]
+    later = now + 10 * G.block_period_ms
+    assert ledger.import_block(refused, later).reason == "bad_state_root"
+
+
+def bad_root_on_fast(source: Ledger, parent_height: int, signer: int) -> Block:
+    """``bad_root_on`` without replaying the chain: an empty block by ``signer``."""
+    from node_scenarios import seed
+
+    from node import consensus
+    from node.block import BLOCK_VERSION, EMPTY_ROOT, BlockHeader
+
+    parent = source.canonical_block(parent_height)
+    assert parent is not None
+    header = BlockHeader(
+        version=BLOCK_VERSION,
+        chain_id=G.genesis_hash,
+        height=parent_height + 1,
+        parent_hash=parent.hash,
+        timestamp_ms=parent.header.timestamp_ms + G.block_period_ms + 3,
+        signer=signer,
+        difficulty=consensus.expected_difficulty(G, parent_height + 1, signer),
+        tx_root=EMPTY_ROOT,
+        state_root=bytes(32),
+    ).signed(seed(signer))
+    return Block(header, ())
