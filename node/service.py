@@ -1,9 +1,10 @@
 """The node process: a ``NodeRuntime`` driven over Zenoh by one runtime loop.
 
 Zenoh callbacks only put ``(kind, ...)`` tuples on a bounded inbox (``put_nowait``; a full inbox
-drops and counts, so zenoh's threads never stall). The loop thread takes them one at a time,
-hands them to the runtime, and executes the actions the runtime queued (publications and
-requests). Replies to our requests come back through the same inbox.
+drops and counts, so zenoh's threads never stall), bounded in items and, per source, in bytes
+(``INBOX_BYTES_PER_SOURCE``: one robot's flood never crowds out the others). The loop thread
+takes them one at a time, hands them to the runtime, and executes the actions the runtime queued
+(publications and requests). Replies to our requests come back through the same inbox.
 
 Neighbour-only delivery: a follower thread takes each proximity graph as it arrives (the callback
 also leaves it in a one-slot mailbox) and sets the per-neighbour subscribers of
@@ -40,6 +41,10 @@ from node.transport.zenoh_adapter import TransportError, ZenohTransport
 log = logging.getLogger("bftslam.node")
 
 INBOX_SIZE = 100_000
+INBOX_BYTES_PER_SOURCE = 16 << 20
+"""Payload bytes queued at most per source: each publishing robot, the swarm topics, replies and
+queries. A flood from one key (100,000 chunks of 18.5 KB were 1.8 GB) fills only its own share
+and is dropped beyond it (``inbox_dropped``, ``inbox_dropped_bytes``); others still get in."""
 
 
 @dataclass
@@ -47,6 +52,7 @@ class ServiceStats:
     """Counters of the driver (the runtime keeps its own)."""
 
     inbox_dropped: int = 0
+    inbox_dropped_bytes: int = 0
     handled: int = 0
 
 
@@ -56,7 +62,11 @@ class NodeService:
     def __init__(self, runtime: NodeRuntime, transport: ZenohTransport) -> None:
         self.runtime = runtime
         self.transport = transport
-        self.inbox: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=INBOX_SIZE)
+        self.inbox: queue.Queue[tuple[object, int, tuple[Any, ...]]] = queue.Queue(
+            maxsize=INBOX_SIZE
+        )
+        self.queued_bytes: dict[object, int] = {}
+        """Source -> payload bytes in the inbox (``INBOX_BYTES_PER_SOURCE``)."""
         self.stats = ServiceStats()
         self._lock = threading.Lock()
         self.neighbours = NeighbourSubscriptions(
@@ -97,11 +107,41 @@ class NodeService:
                 log.warning("robot %d: neighbour subscriptions: %s", robot, exc)
 
     def _offer(self, item: tuple[Any, ...]) -> None:
+        source, size = self._footprint(item)
+        with self._lock:
+            held = self.queued_bytes.get(source, 0)
+            if held + size > INBOX_BYTES_PER_SOURCE:
+                self.stats.inbox_dropped += 1
+                self.stats.inbox_dropped_bytes += size
+                return
+            self.queued_bytes[source] = held + size
         try:
-            self.inbox.put_nowait(item)
+            self.inbox.put_nowait((source, size, item))
         except queue.Full:
             with self._lock:
                 self.stats.inbox_dropped += 1
+                self.stats.inbox_dropped_bytes += size
+                self.queued_bytes[source] -= size
+
+    def _footprint(self, item: tuple[Any, ...]) -> tuple[object, int]:
+        """``(source, payload bytes)`` of an inbox item: a sample's publishing robot (``None``
+        for the swarm topics), else the item's kind."""
+        kind = item[0]
+        if kind in ("sample", "peer"):
+            parsed = self.runtime.keys.parse(item[1])
+            return (parsed[0] if parsed is not None else None), len(item[2])
+        if kind == "reply":
+            return "reply", len(item[2])
+        if kind == "query":
+            return "query", len(getattr(item[1], "payload", b"") or b"")
+        return kind, 0
+
+    def _take(self, timeout: float) -> tuple[Any, ...]:
+        """The next inbox item (``queue.Empty`` after ``timeout``)."""
+        source, size, item = self.inbox.get(timeout=timeout)
+        with self._lock:
+            self.queued_bytes[source] -= size
+        return item
 
     def start(self) -> None:
         """Declare subscriptions and queryables (callbacks only enqueue)."""
@@ -124,7 +164,7 @@ class NodeService:
         self._flush()
         while not stop.is_set():
             try:
-                item = self.inbox.get(timeout=0.2)
+                item = self._take(0.2)
             except queue.Empty:
                 continue
             try:
@@ -137,6 +177,7 @@ class NodeService:
         if not runtime.finished:
             runtime.finish()
         runtime.counters["inbox_dropped"] = self.stats.inbox_dropped
+        runtime.counters["inbox_dropped_bytes"] = self.stats.inbox_dropped_bytes
         self._flush()
 
     def _dispatch(self, item: tuple[Any, ...]) -> None:
