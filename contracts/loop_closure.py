@@ -858,10 +858,15 @@ class LoopClosureContract:
         return p.transform, (st * st, 0.0, 0.0, 0.0, st * st, 0.0, 0.0, 0.0, sr * sr)
 
     def _near(
-        self, table: dict[tuple[int, int], list[tuple[int, int]]], key: tuple[int, int], kf: int
+        self,
+        table: dict[tuple[int, int], list[tuple[int, int]]],
+        key: tuple[int, int],
+        kf: int,
+        nearest: int | None = None,
     ) -> list[int]:
         """Indices of live closures in ``table[key]`` (sorted ``(keyframe, index)``) whose
-        keyframe is within ``max_odometry_span`` of ``kf``."""
+        keyframe is within ``max_odometry_span`` of ``kf``; with ``nearest``, only that many,
+        nearest first (ties: lower index)."""
         rows = table.get(key)
         if not rows:
             return []
@@ -869,7 +874,10 @@ class LoopClosureContract:
         lo = bisect.bisect_left(rows, (kf - span, -1))
         hi = bisect.bisect_right(rows, (kf + span, 2**62))
         records = self.records
-        return [i for _, i in rows[lo:hi] if records[i].status is not Status.REFUSED]
+        live = [(k, i) for k, i in rows[lo:hi] if records[i].status is not Status.REFUSED]
+        if nearest is not None and len(live) > nearest:
+            live = sorted(live, key=lambda row: (abs(row[0] - kf), row[1]))[:nearest]
+        return [i for _, i in live]
 
     def _odometry_cycles(
         self, record: LoopClosureRecord, touched: set[int], failed: list[int]
@@ -877,8 +885,8 @@ class LoopClosureContract:
         """Pairwise consistency and triangles of the new closure through signed odometry
         (``contracts.cycles``): pairs tally agreement or dispute (a failed pair disputes both
         closures, as a failed mutual pair), triangles of three senders add support or
-        contradictions. Only the ``max_cycle_candidates`` nearest candidates per robot are
-        gated, and only informative cycles decide."""
+        contradictions. Per third robot, the ``max_cycle_candidates`` nearest closures on each
+        side are paired and the as many nearest pairs gated; only informative cycles decide."""
         params, records = self.params, self.records
         p = record.proposal
         a_robot, a_kf, b_robot, b_kf = p.sender, p.sender_keyframe, p.receiver, p.receiver_keyframe
@@ -922,10 +930,10 @@ class LoopClosureContract:
         for c_robot in sorted(self.odometry):
             if c_robot in (a_robot, b_robot):
                 continue
-            z2s = self._near(self._by_tail, (b_robot, c_robot), b_kf)
+            z2s = self._near(self._by_tail, (b_robot, c_robot), b_kf, limit)
             if not z2s:
                 continue
-            z3s = self._near(self._by_head, (c_robot, a_robot), a_kf)
+            z3s = self._near(self._by_head, (c_robot, a_robot), a_kf, limit)
             if not z3s:
                 continue
             candidates = []
