@@ -323,17 +323,23 @@ class BlockStore:
         Storage-level corruption (checksums, undecodable rows, SQLite errors) raises
         ``StoreCorrupted``; a well-stored block the ledger refuses is reported as the fault.
         """
-        ledger = Ledger(self.genesis)
+        # Every stored block was acknowledged: no re-execution budget while rebuilding.
+        ledger = Ledger(self.genesis, reexec_budget=FAR_FUTURE_MS)
         count = 0
         for stored in self.iter_blocks():
             res = ledger.import_block(stored.block, FAR_FUTURE_MS)
             if res.status == "orphan":
                 return Verdict(ledger, count, Fault(stored.height, "missing_parent"))
+            if res.reason == "equivocation_cap":
+                # A third twin, stored because a block built on it: held, and connected when
+                # that block comes (height order); without one it is an equivocator's side block.
+                continue
             if not res.accepted:
                 return Verdict(
                     ledger, count, Fault(stored.height, res.reason or res.status, res.detail)
                 )
-            count += 1
+            count += 1 + sum(1 for c in res.connected if c.accepted)
+        ledger.reexec_budget = 4 * ledger.checkpoint_interval  # the default, for live traffic
         return Verdict(ledger, count, None)
 
     def load_ledger(self, mempool: bool = True) -> Ledger:

@@ -7,6 +7,7 @@ and nothing happened to the equivocator.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 from node_scenarios import FAR, forge, genesis4, produce, seed, tx
@@ -19,6 +20,7 @@ from node.evidence import (
     make_evidence_tx,
 )
 from node.ledger import Ledger
+from node.store import BlockStore
 from node.transaction import TxKind
 
 G = genesis4()
@@ -141,3 +143,26 @@ def test_a_broke_equivocator_keeps_a_balance_of_zero() -> None:
     ev = evidence_of(a, b)
     state.apply_transaction(make_evidence_tx(g, seed(0), 0, 0, ev), 2)
     assert state.contract.balances[BYZ] == 0
+
+
+def test_a_store_holding_a_connected_third_twin_reloads(tmp_path: Path) -> None:
+    """A live run stored a third twin an honest block built on; the restart refused it
+    (``equivocation_cap`` at height 1) and the node could not start."""
+    blocks = twins(Ledger(G), 3)
+    other = Ledger(G)
+    other.import_block(blocks[2], FAR)
+    child = produce(other, signer=2)
+    ledger = Ledger(G)
+    for b in (*blocks, child):
+        ledger.import_block(b, FAR)
+    kept = [b for b in (*blocks, child) if ledger.block(b.hash) is not None]
+    assert len(kept) == 4
+    with BlockStore(tmp_path / "ledger.sqlite", G) as store:
+        for b in kept:
+            store.put_block(b)
+        rebuilt = store.load_ledger()
+    assert rebuilt.head.hash == ledger.head.hash == child.hash
+    assert rebuilt.canonical_hashes() == ledger.canonical_hashes()
+    # in hash order another twin may be the third: held, and without a child left out
+    assert rebuilt.block_count >= ledger.block_count - 1
+    assert rebuilt.reexec_budget == Ledger(G).reexec_budget
