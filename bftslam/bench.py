@@ -285,12 +285,16 @@ def _out_of_range_line(what: str, count: int, in_flight: int | None = None) -> L
 
 class NodeSampler:
     """Samples the node processes that are children of this process (``/proc``, Linux) every
-    ``period_s``: the last CPU seconds and the largest RSS seen of each."""
+    ``period_s``: the last CPU seconds and the largest RSS and PSS (shared pages split among
+    the processes that map them) seen of each; and the last CPU seconds of the other
+    ``bftslam`` children by subcommand (``simulate``, ``record``, ``router``, ...)."""
 
     def __init__(self, period_s: float = 0.5) -> None:
         self.period_s = period_s
         self.cpu_s: dict[int, float] = {}
         self.rss_bytes: dict[int, int] = {}
+        self.pss_bytes: dict[int, int] = {}
+        self.other_cpu_s: dict[int, tuple[str, float]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._tick = os.sysconf("SC_CLK_TCK")
@@ -318,14 +322,35 @@ class NodeSampler:
             if int(fields[1]) != parent:
                 return
             cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            if b"node" not in cmdline or b"--id" not in cmdline:
-                return
             cpu = (int(fields[11]) + int(fields[12])) / self._tick
+            if b"node" not in cmdline or b"--id" not in cmdline:
+                if b"bftslam" in cmdline:
+                    at = cmdline.index(b"bftslam") + 1
+                    role = cmdline[at].decode() if at < len(cmdline) else "?"
+                    self.other_cpu_s[pid] = (role, cpu)
+                return
             rss = int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * self._page
+            pss = _pss_bytes(pid)
         except (OSError, ValueError, IndexError):
             return  # gone meanwhile
         self.cpu_s[pid] = cpu
         self.rss_bytes[pid] = max(rss, self.rss_bytes.get(pid, 0))
+        self.pss_bytes[pid] = max(pss, self.pss_bytes.get(pid, 0))
+
+    def others(self) -> dict[str, float]:
+        """CPU seconds of the other children, summed by subcommand."""
+        by_role: dict[str, float] = {}
+        for role, cpu in self.other_cpu_s.values():
+            by_role[role] = by_role.get(role, 0.0) + cpu
+        return dict(sorted(by_role.items()))
+
+
+def _pss_bytes(pid: int) -> int:
+    """Proportional set size of ``pid`` (``/proc/PID/smaps_rollup``; 0 when unreadable)."""
+    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+        if line.startswith("Pss:"):
+            return int(line.split()[1]) * 1024
+    return 0
 
 
 def bench_swarm(
@@ -351,6 +376,7 @@ def bench_swarm(
         )
     wall = summary["wall_s"] or float("nan")
     cpu, rss = list(sampler.cpu_s.values()), list(sampler.rss_bytes.values())
+    pss = list(sampler.pss_bytes.values())
     return {
         "robots": robots,
         "duration_s": duration,
@@ -364,6 +390,9 @@ def bench_swarm(
         "node_rss_mb_mean": sum(rss) / len(rss) / 2**20 if rss else None,
         "node_rss_mb_max": max(rss) / 2**20 if rss else None,
         "nodes_rss_gb_total": sum(rss) / 2**30 if rss else None,
+        "nodes_pss_gb_total": sum(pss) / 2**30 if pss else None,
+        "node_cpu_ms_per_simulated_s": 1000 * sum(cpu) / len(cpu) / duration if cpu else None,
+        "other_cpu_s": sampler.others(),
         "out_of_range_deliveries": summary.get("out_of_range_deliveries", 0),
         "out_of_range_in_flight": summary.get("out_of_range_in_flight", 0),
         "neighbour_changes": summary.get("dropped", {}).get("neighbour_changes", 0),
@@ -390,9 +419,11 @@ def _measure_swarm_of(robots: int) -> Callable[[BenchOptions], Measured]:
             lines.append(
                 Line(
                     f"bftslam swarm, {robots} node processes: per node",
-                    f"{w['node_cpu_share_mean']:.0%} of a core, RSS {w['node_rss_mb_mean']:.0f} MB"
-                    f" (max {w['node_rss_mb_max']:.0f} MB; {w['nodes_rss_gb_total']:.1f} GB"
-                    " in all)",
+                    f"{w['node_cpu_share_mean']:.0%} of a core"
+                    f" ({w['node_cpu_ms_per_simulated_s']:.1f} ms CPU per simulated s),"
+                    f" RSS {w['node_rss_mb_mean']:.0f} MB (max {w['node_rss_mb_max']:.0f} MB;"
+                    f" {w['nodes_rss_gb_total']:.1f} GB in all, PSS"
+                    f" {w['nodes_pss_gb_total']:.1f} GB)",
                     "32 nodes within 10 GB" if robots == 32 else "",
                     w["nodes_rss_gb_total"] <= 10 if robots == 32 else None,
                 )

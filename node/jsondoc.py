@@ -31,7 +31,7 @@ import dataclasses
 import math
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from functools import cache
 from typing import Any, ClassVar, Literal, Self, Union
 
@@ -58,11 +58,13 @@ class JsonDocument:
         if self.TYPE is not None:
             out["type"] = self.TYPE
             out["v"] = self.VERSION
-        for f, tp in _fields(type(self)):
-            value = getattr(self, f.name)
-            if value is None and f.metadata.get("omit_none"):
+        for name, encode, omit_none in _encoders_of(type(self)):
+            value = getattr(self, name)
+            if value is None:
+                if not omit_none:
+                    out[name] = None
                 continue
-            out[f.name] = _encode(tp, value)
+            out[name] = value if encode is None else encode(value)
         return out
 
     @classmethod
@@ -107,26 +109,61 @@ def _is_document(tp: Any) -> bool:
 # -- encoding ---------------------------------------------------------------------------------
 
 
+Encoder = Callable[[Any], Any]
+"""Encodes one non-``None`` value of a field type; ``None`` stands for "the value as it is"."""
+
+
 def _encode(tp: Any, value: Any) -> Any:
     if value is None:
         return None
+    encode = _encoder(tp)
+    return value if encode is None else encode(value)
+
+
+def _encoders_of(cls: type) -> tuple[tuple[str, Encoder | None, bool], ...]:
+    return _field_encoders(cls)
+
+
+@cache
+def _field_encoders(cls: Any) -> tuple[tuple[str, Encoder | None, bool], ...]:
+    """``(name, encoder, omit_none)`` per field of a document class, in declaration order."""
+    return tuple(
+        (f.name, _encoder(tp), bool(f.metadata.get("omit_none"))) for f, tp in _fields(cls)
+    )
+
+
+@cache
+def _encoder(tp: Any) -> Encoder | None:
+    """The encoder of field type ``tp`` (built once per type: documents are encoded often)."""
     inner = _optional(tp)
     if inner is not None:
-        return _encode(inner, value)
+        return _encoder(inner)  # callers pass None through
     if _is_document(tp):
-        return value.to_json()
+        return _encode_document
     origin = typing.get_origin(tp)
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
-            return [_encode(args[0], v) for v in value]
-        return [_encode(a, v) for a, v in zip(args, value, strict=True)]
+            item = _encoder(args[0])
+            if item is None:
+                return list
+            each: Encoder = item
+            return lambda value: [None if v is None else each(v) for v in value]
+        return lambda value: [_encode(a, v) for a, v in zip(args, value, strict=True)]
     if origin is dict:
         _key_tp, value_tp = typing.get_args(tp)
         if value_tp is Any:
-            return dict(value)
-        return {str(k): _encode(value_tp, v) for k, v in value.items()}
-    return value
+            return dict
+        item = _encoder(value_tp)
+        if item is None:
+            return lambda value: {str(k): v for k, v in value.items()}
+        every: Encoder = item
+        return lambda value: {str(k): None if v is None else every(v) for k, v in value.items()}
+    return None
+
+
+def _encode_document(value: Any) -> Any:
+    return value.to_json()
 
 
 # -- decoding ---------------------------------------------------------------------------------

@@ -43,6 +43,7 @@ from contracts.se2 import Matrix3, Pose2, se2_between, se2_compose, wrap_angle
 from node.messages import GroundTruth, KeyframeMsg, LoopClosureMeasurement, SceneObservation
 from simulator.odometry import ZERO_COVARIANCE, Alphas, sample_odometry
 from simulator.scenario import Scenario
+from simulator.world import VECTOR_PAIRS_FROM, pair_distances2
 
 
 @dataclass(slots=True)
@@ -212,9 +213,15 @@ class FrontEnd:
 def in_range_pairs(
     xs: Sequence[float], ys: Sequence[float], comm_range: float
 ) -> list[tuple[int, int]]:
-    """Sorted pairs ``(i, j)``, ``i < j``, of robots within ``comm_range`` of each other."""
+    """Sorted pairs ``(i, j)``, ``i < j``, of robots within ``comm_range`` of each other.
+
+    Large swarms compare all pairs at once with numpy (the same float operations, so the same
+    pairs as the loop)."""
     r2 = comm_range * comm_range
     n = len(xs)
+    if n >= VECTOR_PAIRS_FROM:
+        rows, cols = np.nonzero(np.triu(pair_distances2(xs, ys) <= r2, k=1))
+        return list(zip(rows.tolist(), cols.tolist(), strict=True))
     out = []
     for i in range(n):
         xi, yi = xs[i], ys[i]

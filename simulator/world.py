@@ -101,6 +101,17 @@ def point_segment_distance(px: float, py: float, seg: Segment) -> float:
     return math.hypot(px - (x1 + s * dx), py - (y1 + s * dy))
 
 
+VECTOR_PAIRS_FROM = 16
+"""Robots from which pairwise distances are computed with numpy rather than a loop."""
+
+
+def pair_distances2(xs: Sequence[float], ys: Sequence[float]) -> np.ndarray:
+    """``d[i, j] = (x_j - x_i)^2 + (y_j - y_i)^2``, shape ``(n, n)``."""
+    x, y = np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
+    dx, dy = x[None, :] - x[:, None], y[None, :] - y[:, None]
+    return dx * dx + dy * dy
+
+
 class World:
     """Walls and robots of a scenario; ``step()`` advances the random walk by ``dt``.
 
@@ -221,7 +232,12 @@ class World:
         v = sc.forward_speed
         reach = sc.wall_detection_distance
         near: list[list[int]] = [[] for _ in range(self.n)]
-        if sc.robots_are_obstacles:
+        if sc.robots_are_obstacles and self.n >= VECTOR_PAIRS_FROM:
+            radius2 = (reach + 2 * sc.robot_radius + 2 * v * dt) ** 2
+            close = pair_distances2(self.x, self.y) < radius2
+            np.fill_diagonal(close, False)
+            near = [np.flatnonzero(row).tolist() for row in close]
+        elif sc.robots_are_obstacles:
             radius2 = (reach + 2 * sc.robot_radius + 2 * v * dt) ** 2
             for i in range(self.n):
                 for j in range(i + 1, self.n):

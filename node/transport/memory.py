@@ -174,7 +174,10 @@ class MemoryBus:
             return
         route = self._route(key)
         if self.link is None or source.robot is None:
-            self._queue.extend([partial(sub.deliver, key, payload) for sub in route])
+            # One queue item runs the whole route in order: the same order as one item per
+            # subscriber, since whatever a handler publishes is queued behind the route.
+            if route:
+                self._queue.append(partial(_fan_out, route, key, payload))
             return
         for sub in route:
             self._send(
@@ -253,7 +256,8 @@ class MemoryBus:
                 self._queue.append(item)
 
     def pending(self) -> int:
-        """Deliveries waiting (not counting those held for a delay)."""
+        """Queued items waiting (a publication to its whole route is one; not counting those
+        held for a delay)."""
         return len(self._queue)
 
     def held(self) -> int:
@@ -330,3 +334,8 @@ class MemoryTransport:
 
 def _order(sub: MemorySubscription) -> tuple[int, int]:
     return sub.order
+
+
+def _fan_out(route: list[MemorySubscription], key: str, payload: bytes) -> None:
+    for sub in route:
+        sub.deliver(key, payload)
