@@ -271,9 +271,13 @@ def test_swarm_survives_a_garbage_storm(tmp_path: Path) -> None:
             "decode:control",
             "decode:sensor",
             "decode:sync_request",
-            "out_of_range",
         ):
             assert dropped.get(reason, 0) > 0, (robot, reason, dropped)
+        # The storm also hits robot 99's gossip keys: no node has it as a neighbour, so none
+        # subscribed to them and none of that garbage reached a node process (neighbour-only
+        # delivery); the neighbours' own keys are heard, garbage and all (decode drops above).
+        assert counters.get("neighbour_changes", 0) >= 1, counters
+        assert dropped.get("out_of_range", 0) == 0, (robot, dropped)
         # the chain kept its pace: one block per period, give or take the start-up
         assert status["head"]["height"] >= 0.8 * DURATION_S / genesis.block_period_s, status
         heads.add((status["head"]["hash"], status["state_root"]))
