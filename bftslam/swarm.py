@@ -41,6 +41,7 @@ from node.documents import RunInfo
 from node.errors import NodeError
 from node.genesis import save_genesis
 from node.keys import Keys
+from node.runtime.config import ROBUST_MODES
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 from simulator.errors import ScenarioError
 from simulator.scenario import Scenario, load_scenario
@@ -84,14 +85,17 @@ class SwarmOptions:
     """A ``[[fault]]`` TOML file (default: the scenario's own ``[[fault]]`` array, if any)."""
 
     def pgo_interval_s(self) -> float:
-        """Simulated seconds between map optimisations: GNC is ~50x dearer than plain LM."""
+        """Simulated seconds between map optimisations: GNC (``secured``, ``gnc``) is ~50x
+        dearer than plain LM."""
         if self.pgo_interval is not None:
             return self.pgo_interval
-        return 600.0 if self.mode == "gnc" else 60.0
+        return 600.0 if self.mode in ROBUST_MODES else 60.0
 
     def finish_timeout(self) -> float:
         """Wall seconds to wait for every node's final map (a GNC solve can take a minute)."""
-        return max(self.finish_timeout_s, 900.0) if self.mode == "gnc" else self.finish_timeout_s
+        if self.mode in ROBUST_MODES:
+            return max(self.finish_timeout_s, 900.0)
+        return self.finish_timeout_s
 
     def byzantine_ids(self) -> tuple[int, ...]:
         """The last ``byzantine`` robot ids (thesis convention)."""

@@ -108,6 +108,13 @@ class Estimate(JsonDocument):
     excluded: tuple[int, ...] = ()
     loop_closures: tuple[LoopClosureRow, ...] = ()
     final: bool = False
+    converged: bool = True
+    """False when the solver visibly failed (``MapEstimate.converged``); nodes publish only
+    converged maps, so an experiment's scored estimate is the one that may carry False."""
+    rejected_loop_closures: int = 0
+    """Loop closures left out for their covariance (``node.mapping.covariance``)."""
+    covariance_adjustments: dict[str, int] = field(default_factory=dict)
+    """Covariances clamped into the sensor model's bounds, by kind."""
 
 
 @dataclass(frozen=True, kw_only=True)

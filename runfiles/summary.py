@@ -84,6 +84,15 @@ class ChainSummary(JsonDocument):
 
 
 @dataclass(frozen=True, kw_only=True)
+class DeadReckoningSummary(JsonDocument):
+    """What dead reckoning would give over the same run: every honest robot's odometry from its
+    true start, scored like a map (``rmse`` over ``keyframes``; ``None`` without odometry)."""
+
+    rmse: float | None
+    keyframes: int
+
+
+@dataclass(frozen=True, kw_only=True)
 class RecordingSummary(JsonDocument):
     """The recording evaluated: file, messages read, messages skipped by reason."""
 
@@ -129,6 +138,8 @@ class RunSummary(JsonDocument):
     out_of_range_in_flight: int = 0
     recording: RecordingSummary | None = field(default=None, metadata=OMIT_NONE)
     faults: JsonObject | None = field(default=None, metadata=OMIT_NONE)
+    deadreckoning: DeadReckoningSummary | None = field(default=None, metadata=OMIT_NONE)
+    estimate_converged: bool | None = field(default=None, metadata=OMIT_NONE)
 
     def deterministic_json(self) -> dict[str, Any]:
         """``to_json`` without ``WALL_CLOCK_FIELDS``: equal for two runs of one seed."""

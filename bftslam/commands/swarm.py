@@ -56,8 +56,10 @@ def register(subparsers: Any) -> None:
         "--mode",
         choices=MODES,
         default=d.mode,
-        help="which loop closures enter the maps: those the contract validated (secured), "
-        "every one (unsecured), every one through GTSAM's GNC (gnc) (default %(default)s)",
+        help="how the maps are made: secured = the contract's validated loop closures as known "
+        "inliers of GTSAM's GNC, pending ones weighed by it, refused ones left out; "
+        "contract-only = validated ones only, least squares (the thesis); gnc = every proposal "
+        "through GNC; unsecured = every proposal, least squares (default %(default)s)",
     )
     p.add_argument(
         "--duration",

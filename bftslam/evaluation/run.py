@@ -35,7 +35,7 @@ from typing import Any
 from mcap.exceptions import McapError
 
 from bftslam.evaluation.faults import FaultTimeline
-from contracts.se2 import Pose2, wrap_angle
+from contracts.se2 import Pose2, se2_compose, wrap_angle
 from node import messages
 from node.documents import Estimate, LoopClosureRecord, NodeStatus, RunInfo
 from node.errors import DecodeError
@@ -47,6 +47,7 @@ from runfiles.summary import (
     ApeSummary,
     ChainSummary,
     Coverage,
+    DeadReckoningSummary,
     LatencyStats,
     LoopClosureSummary,
     RecordingSummary,
@@ -447,6 +448,8 @@ def evaluate(data: RunData, node: int | None = None) -> RunEvaluation:
             file=str(data.path), messages=data.messages, skipped=dict(sorted(data.skipped.items()))
         ),
         faults=faults,
+        deadreckoning=dead_reckoning_summary(data, byzantine),
+        estimate_converged=estimate_msg.converged,
     )
     return RunEvaluation(
         node=node,
@@ -480,8 +483,9 @@ def _faults(data: RunData, run: RunInfo, byzantine: set[int]) -> dict[str, Any] 
 # -- outputs ---------------------------------------------------------------------------------
 
 
-def build_pose_graph(data: RunData) -> PoseGraph:
-    """The odometry pose graph of every robot's recorded ``KeyframeMsg``s (bad ones skipped)."""
+def build_pose_graph(data: RunData, count_skipped: bool = True) -> PoseGraph:
+    """The odometry pose graph of every robot's recorded ``KeyframeMsg``s (bad ones skipped,
+    and counted in ``data.skipped`` unless ``count_skipped`` is false)."""
     graph = PoseGraph()
     for robot, kfs in sorted(data.keyframes.items()):
         graph.add_robot(robot)
@@ -489,8 +493,30 @@ def build_pose_graph(data: RunData) -> PoseGraph:
             try:
                 graph.add_keyframe(robot, kf, msg.odometry, msg.covariance)
             except ValueError:
-                data.skipped["invalid:keyframe"] += 1
+                if count_skipped:
+                    data.skipped["invalid:keyframe"] += 1
     return graph
+
+
+def dead_reckoning_summary(data: RunData, byzantine: set[int]) -> DeadReckoningSummary:
+    """What dead reckoning would give over the same run: every honest robot's recorded odometry
+    composed from its true keyframe-0 pose (``T(kf) = P0 * odom(kf)``, no loop closure),
+    scored like a map (one joint SE(2) alignment)."""
+    graph = build_pose_graph(data, count_skipped=False)
+    estimate: dict[int, dict[int, Pose2]] = {}
+    for robot in graph.robots():
+        origin = data.ground_truth.get(robot, {}).get(0)
+        if robot in byzantine or origin is None:
+            continue
+        estimate[robot] = {
+            kf: se2_compose(origin, pose) for kf, pose in graph.dead_reckoning(robot).items()
+        }
+    honest_gt = {r: p for r, p in data.ground_truth.items() if r not in byzantine}
+    try:
+        rmse: float | None = ape(estimate, honest_gt).stats.rmse
+    except ValueError:
+        rmse = None
+    return DeadReckoningSummary(rmse=rmse, keyframes=sum(len(p) for p in estimate.values()))
 
 
 def _stamp(data: RunData, robot: int, kf: int) -> float | None:
@@ -555,16 +581,18 @@ def _fmt(value: float | None, spec: str, unit: str = "") -> str:
 
 
 def headline(summary: RunSummary) -> str:
-    """One line: RMSE, coverage, approved share, Byzantine closures validated."""
+    """One line: the map's honest RMSE over its coverage next to dead reckoning's, approved
+    share, Byzantine closures validated."""
     lc = summary.loop_closures
     cov = summary.coverage
     attack = summary.attack or "no attack"
+    dead = summary.deadreckoning.rmse if summary.deadreckoning else None
     return (
-        f"node {summary.node} ({summary.mode}, {attack}): "
-        f"APE RMSE {_fmt(summary.ape.rmse, '.3f', ' m')} "
-        f"(honest {_fmt(summary.ape_honest.rmse, '.3f', ' m')}); "
-        f"coverage {_fmt(cov.honest_keyframes_in_map, '.1%')} "
+        f"node {summary.node} ({summary.mode} mode, {attack}): "
+        f"honest APE RMSE {_fmt(summary.ape_honest.rmse, '.3f', ' m')} "
+        f"over {_fmt(cov.honest_keyframes_in_map, '.1%')} of the honest keyframes "
         f"({cov.in_map}/{cov.honest_keyframes}); "
+        f"dead reckoning would give {_fmt(dead, '.3f', ' m')} over all of them; "
         f"approved {lc.validated}/{lc.proposed} ({_fmt(lc.approved_share, '.1%')}); "
         f"Byzantine validated {lc.byzantine_validated}/{lc.byzantine_proposed}"
     )

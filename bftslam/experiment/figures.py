@@ -31,11 +31,12 @@ from bftslam.experiment.results import select
 from contracts.se2 import Pose2
 from runfiles.ape import ape
 
-MODE_ORDER = ("deadreckoning", "unsecured", "gnc", "secured")
+MODE_ORDER = ("deadreckoning", "unsecured", "gnc", "contract-only", "secured")
 MODE_COLOURS = {
     "deadreckoning": "#7f7f7f",
     "unsecured": "#d62728",
     "gnc": "#ff7f0e",
+    "contract-only": "#1f77b4",
     "secured": "#2ca02c",
 }
 Row = Mapping[str, Any]

@@ -4,8 +4,9 @@
 the last ``byzantine`` robots running ``attack``), runs it on the in-memory bus with periodic
 PGO off (only the end-of-run map is scored), then for each mode of ``spec.modes``:
 
-- ``secured`` / ``unsecured`` / ``gnc``: ``NodeRuntime.optimise_map(mode)`` on the observer
-  (robot 0, the lowest honest id), exactly what a node in that mode publishes at ``finish``;
+- ``secured`` / ``contract-only`` / ``gnc`` / ``unsecured`` (``node.runtime.config.Mode``):
+  ``NodeRuntime.optimise_map(mode)`` on the observer (robot 0, the lowest honest id), exactly
+  what a node in that mode publishes at ``finish``;
 - ``deadreckoning``: every robot's own odometry composed from its true initial pose (no loop
   closures, no optimisation).
 

@@ -14,7 +14,7 @@ A suite file (``bftslam/experiment/suites/<name>.toml``, or any path) holds::
     byzantine = [0, 1, 2, 3, 4, 5] # counts (the last ids are Byzantine) ...
     byzantine_share = [0.25]       # ... or shares of the robots (one of the two)
     attacks = ["constant:9"]       # node attack specs; a count of 0 runs once, honest
-    modes = ["deadreckoning", "unsecured", "gnc", "secured"]
+    modes = ["deadreckoning", "unsecured", "gnc", "contract-only", "secured"]  # default: all
     security_threshold = [1]
     initial_loop_closures = false  # thesis option: artificial LC honest robot -> robot 0
     scenario_overrides = { comm_range = 5.0 }
@@ -45,8 +45,9 @@ from simulator.scenario import Scenario, load_scenario, read_toml
 from simulator.tiling import tiled_scenario
 
 SUITES_DIR = Path(__file__).parent / "suites"
-EVALUATED_MODES = ("deadreckoning", "unsecured", "gnc", "secured")
-"""Modes an experiment can evaluate (the node modes plus the dead-reckoning baseline)."""
+EVALUATED_MODES = ("deadreckoning", "unsecured", "gnc", "contract-only", "secured")
+"""Modes an experiment can evaluate (the node modes plus the dead-reckoning baseline); a study
+without a ``modes`` key scores every one."""
 
 _STUDY_KEYS = {
     "name",

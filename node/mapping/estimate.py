@@ -25,10 +25,19 @@ class MapEstimate:
     ``used_loop_closures`` and ``skipped_loop_closures`` are indices into the ``loop_closures``
     argument (skipped: an endpoint outside the graph's contiguous prefixes or outside the
     component). ``inlier_weights[i]`` is GNC's final weight (0 outlier .. 1 inlier) of loop
-    closure ``i``; empty unless ``robust == "gnc"``. ``iterations`` is the LM iteration count
-    (``None`` for GNC, whose GTSAM wrapper does not expose it). ``initial_error`` and
-    ``final_error`` are the factor-graph errors ``0.5 * sum ||r||^2_Sigma`` before and after;
-    with GNC, ``final_error`` weights each loop-closure term by its inlier weight.
+    closure ``i`` (1 for the known inliers the caller named); empty unless ``robust == "gnc"``.
+    ``iterations`` is the LM iteration count (``None`` for GNC, whose GTSAM wrapper does not
+    expose it). ``initial_error`` and ``final_error`` are the factor-graph errors
+    ``0.5 * sum ||r||^2_Sigma`` before and after; with GNC, ``final_error`` weights each
+    loop-closure term by its inlier weight.
+
+    ``converged`` is false when the solver visibly failed: LM stopped after 0 iterations from a
+    non-zero error (every step rejected, e.g. on a degenerate covariance), ran out of iterations,
+    or the error grew or is not finite. ``rejected_loop_closures[i]`` says why loop closure
+    ``i`` was left out for its covariance (``covariance_invalid``, ``covariance_too_loose``;
+    ``node.mapping.covariance``; those are also in ``skipped_loop_closures``), and
+    ``covariance_adjustments`` counts the covariances clamped into the sensor model's bounds
+    (``odometry_floored``, ``loop_closure_floored``, ...).
     """
 
     poses: dict[int, dict[int, Pose2]]
@@ -43,6 +52,9 @@ class MapEstimate:
     initial_error: float = 0.0
     final_error: float = 0.0
     wall_time_s: float = 0.0
+    converged: bool = True
+    rejected_loop_closures: dict[int, str] = field(default_factory=dict)
+    covariance_adjustments: dict[str, int] = field(default_factory=dict)
 
     def outliers(self, threshold: float = 0.5) -> tuple[int, ...]:
         """Indices of loop closures whose GNC weight is below ``threshold``."""

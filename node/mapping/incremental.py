@@ -10,6 +10,7 @@ for outlier rejection.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -43,6 +44,7 @@ class IncrementalMapper:
         params.relinearizeSkip = relinearize_skip
         self._isam = gtsam.ISAM2(params)
         self._noise = NoiseModels()
+        self._rejected: dict[int, str] = {}
         self._origins: dict[int, Pose2] = {}
         self._pushed: dict[int, int] = {}
         self._pending: list[tuple[int, LoopClosureEdge]] = []
@@ -109,7 +111,7 @@ class IncrementalMapper:
                     vertex_key(robot, kf - 1),
                     vertex_key(robot, kf),
                     to_gtsam(edge.odometry),
-                    self._noise.gaussian(edge.covariance),
+                    self._noise.odometry(edge.covariance),
                 )
             )
         self._pushed[robot] = end
@@ -161,12 +163,16 @@ class IncrementalMapper:
             if self._in_map(lc.sender, lc.sender_keyframe) and self._in_map(
                 lc.receiver, lc.receiver_keyframe
             ):
+                model, check = self._noise.loop_closure(lc.covariance)
+                if model is None:  # left out for its covariance, never given a default
+                    self._rejected[index] = f"covariance_{check}"
+                    continue
                 self._new_factors.add(
                     gtsam.BetweenFactorPose2(
                         vertex_key(lc.sender, lc.sender_keyframe),
                         vertex_key(lc.receiver, lc.receiver_keyframe),
                         to_gtsam(lc.transform),
-                        self._noise.loop_closure(lc.covariance),
+                        model,
                     )
                 )
                 self._used.append(index)
@@ -207,9 +213,12 @@ class IncrementalMapper:
             anchor_robot=self.anchor_robot,
             robust="none",
             used_loop_closures=tuple(sorted(self._used)),
-            skipped_loop_closures=tuple(sorted(i for i, _ in self._pending)),
+            skipped_loop_closures=tuple(sorted([*(i for i, _ in self._pending), *self._rejected])),
             iterations=self._updates,
             initial_error=error,
             final_error=error,
             wall_time_s=time.perf_counter() - start,
+            converged=math.isfinite(error),
+            rejected_loop_closures=dict(sorted(self._rejected.items())),
+            covariance_adjustments=dict(sorted(self._noise.adjusted.items())),
         )

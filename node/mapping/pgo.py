@@ -7,24 +7,34 @@ loop closure, each with Gaussian noise from its covariance. With ``robust="gnc"`
 closures are robustified by Graduated Non-Convexity with the truncated-least-squares loss (Yang,
 Antonante, Tzoumas & Carlone, "Graduated Non-Convexity for Robust Spatial Perception", IEEE RA-L
 2020), GTSAM's ``GncOptimizer`` over Gauss-Newton inner solves; the prior and odometry are known
-inliers.
+inliers, and so are the loop closures listed in ``known_inliers`` (the ``secured`` mode passes
+the contract's validated ones: ``GncParams.setKnownInliers`` keeps their weight at 1 throughout,
+so only the others are weighed by the robust kernel).
 
 Variable key of ``(robot, keyframe)``: ``robot << 32 | keyframe`` (``vertex_key``).
 """
 
 from __future__ import annotations
 
+import math
 import time
-from collections import deque
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections import Counter, deque
+from collections.abc import Collection, Mapping, Sequence
+from typing import Any, cast
 
 import gtsam
 import numpy as np
 
 from contracts.se2 import IDENTITY, Matrix3, Pose2, se2_compose, se2_inverse
+from node.mapping.covariance import (
+    LOOP_CLOSURE_BOUNDS,
+    ODOMETRY_BOUNDS,
+    CovarianceBounds,
+    CovarianceCheck,
+    sanitise,
+)
 from node.mapping.estimate import MapEstimate, RobustMode
-from node.mapping.pose_graph import LoopClosureEdge, PoseGraph, is_covariance
+from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
 
 DEFAULT_LOOP_CLOSURE_SIGMAS: tuple[float, float, float] = (0.05, 0.05, 0.01)
 """Loop-closure standard deviations (m, m, rad) when a loop closure carries no covariance."""
@@ -52,17 +62,25 @@ def key_vertex(key: int) -> tuple[int, int]:
 
 
 class NoiseModels:
-    """Caches GTSAM Gaussian noise models by covariance (many edges share one)."""
+    """GTSAM Gaussian noise models of sanitised covariances (``node.mapping.covariance``),
+    cached by covariance (many edges share one); ``adjusted`` counts what sanitising changed."""
 
-    def __init__(self) -> None:
+    def __init__(
+        self,
+        odometry_bounds: CovarianceBounds = ODOMETRY_BOUNDS,
+        loop_closure_bounds: CovarianceBounds = LOOP_CLOSURE_BOUNDS,
+    ) -> None:
         self._cache: dict[Matrix3, Any] = {}
+        self._odometry_bounds = odometry_bounds
+        self._loop_closure_bounds = loop_closure_bounds
+        self.adjusted: Counter[str] = Counter()
         self.default_loop_closure = gtsam.noiseModel.Diagonal.Sigmas(
             np.asarray(DEFAULT_LOOP_CLOSURE_SIGMAS)
         )
         self.prior = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(PRIOR_SIGMAS))
 
     def gaussian(self, covariance: Matrix3) -> Any:
-        """``noiseModel.Gaussian.Covariance`` of a 9-float row-major covariance."""
+        """``noiseModel.Gaussian.Covariance`` of a 9-float row-major covariance (unchecked)."""
         model = self._cache.get(covariance)
         if model is None:
             model = gtsam.noiseModel.Gaussian.Covariance(
@@ -71,11 +89,34 @@ class NoiseModels:
             self._cache[covariance] = model
         return model
 
-    def loop_closure(self, covariance: Matrix3 | None) -> Any:
-        """The loop closure's Gaussian, or the default one when missing or not SPD."""
-        if covariance is None or not is_covariance(covariance):
-            return self.default_loop_closure
-        return self.gaussian(covariance)
+    def odometry(self, covariance: Matrix3) -> Any:
+        """The odometry edge's Gaussian, its covariance held to the odometry bounds.
+
+        Floored or too-loose covariances are clamped into the bounds; one that is not
+        positive definite at all becomes the *loosest* admissible one (the ceiling, isotropic),
+        never a tight default. Each case is counted in ``adjusted`` (``odometry_<check>``).
+        """
+        fixed, check = sanitise(covariance, self._odometry_bounds)
+        if check is not CovarianceCheck.OK:
+            self.adjusted[f"odometry_{check}"] += 1
+        if fixed is None:
+            b = self._odometry_bounds
+            variances = [(b.ceiling_ratio * sigma) ** 2 for sigma in b.sigmas]
+            fixed = cast(Matrix3, tuple(float(v) for v in np.diag(variances).reshape(9)))
+        return self.gaussian(fixed)
+
+    def loop_closure(self, covariance: Matrix3 | None) -> tuple[Any, CovarianceCheck]:
+        """``(model or None, check)`` of a loop closure: ``None`` when its covariance is invalid
+        or too loose (the edge is then left out, never given a default); a missing covariance
+        gets the sensor model's default sigmas; a floored one its floored covariance."""
+        if covariance is None:
+            return self.default_loop_closure, CovarianceCheck.OK
+        fixed, check = sanitise(covariance, self._loop_closure_bounds)
+        if check is not CovarianceCheck.OK:
+            self.adjusted[f"loop_closure_{check}"] += 1
+        if fixed is None or check is CovarianceCheck.TOO_LOOSE:
+            return None, check
+        return self.gaussian(fixed), check
 
 
 def to_gtsam(pose: Pose2) -> Any:
@@ -153,6 +194,7 @@ def optimise(
     initial_poses: Mapping[int, Pose2] | None = None,
     *,
     max_iterations: int = 100,
+    known_inliers: Collection[int] = (),
 ) -> MapEstimate:
     """Optimise the anchor's component of ``graph`` with ``loop_closures``.
 
@@ -163,6 +205,11 @@ def optimise(
     included with a tight prior there, robots without one are excluded (``anchor_robot`` is
     then unused). Raises ``ValueError`` for an unknown anchor (without ``initial_poses``) or mode.
 
+    ``known_inliers`` (indices into ``loop_closures``; only with ``robust="gnc"``) are kept at
+    weight 1 by GNC and seed the spanning tree of the initial guess before any other loop
+    closure, so that a robust solve starts from the trusted edges. When every used loop closure
+    is a known inlier there is nothing to weigh and the solve is plain LM.
+
     The initial guess is dead reckoning composed with each robot's origin from a spanning tree of
     loop closures (``spanning_origins``). Cost: one sparse LM solve, ~0.15-0.2 s for 8 x 600
     keyframes and 200 loop closures; GNC solves Gauss-Newton once per outer step (~20-40 steps).
@@ -172,7 +219,17 @@ def optimise(
         raise ValueError(f"anchor robot {anchor_robot} is not in the pose graph")
     if robust not in ("none", "gnc"):
         raise ValueError(f"robust must be 'none' or 'gnc', got {robust!r}")
-    candidates = usable_loop_closures(graph, loop_closures)
+    noise = NoiseModels()
+    lc_models: dict[int, Any] = {}
+    rejected: dict[int, str] = {}
+    candidates = []
+    for i, lc in usable_loop_closures(graph, loop_closures):
+        model, check = noise.loop_closure(lc.covariance)
+        if model is None:
+            rejected[i] = f"covariance_{check}"
+        else:
+            lc_models[i] = model
+            candidates.append((i, lc))
     if initial_poses is not None:
         origins = {
             r: (float(initial_poses[r][0]), float(initial_poses[r][1]), float(initial_poses[r][2]))
@@ -181,44 +238,50 @@ def optimise(
         }
         frame_anchor: int | None = None
     else:
-        origins = spanning_origins(graph, [lc for _, lc in candidates], anchor_robot)
+        trusted = set(known_inliers) if robust == "gnc" else set()
+        tree = [lc for i, lc in candidates if i in trusted]
+        tree += [lc for i, lc in candidates if i not in trusted]
+        origins = spanning_origins(graph, tree, anchor_robot)
         frame_anchor = anchor_robot
     included = tuple(sorted(origins))
     excluded = tuple(r for r in graph.robots() if r not in origins)
     used = [(i, lc) for i, lc in candidates if lc.sender in origins and lc.receiver in origins]
     used_indices = {i for i, _ in used}
 
-    noise = NoiseModels()
     factors = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
-    known_inliers: list[int] = []
+    known_factors: list[int] = []
     for robot in included:
         origin = origins[robot]
         key0 = vertex_key(robot, 0)
         if initial_poses is not None or robot == anchor_robot:
-            known_inliers.append(int(factors.size()))
+            known_factors.append(int(factors.size()))
             factors.add(gtsam.PriorFactorPose2(key0, to_gtsam(origin), noise.prior))
         for kf, dr in graph.dead_reckoning(robot).items():
             values.insert(vertex_key(robot, kf), to_gtsam(se2_compose(origin, dr)))
         for edge in graph.odometry_edges(robot):
-            known_inliers.append(int(factors.size()))
+            known_factors.append(int(factors.size()))
             factors.add(
                 gtsam.BetweenFactorPose2(
                     vertex_key(robot, edge.keyframe - 1),
                     vertex_key(robot, edge.keyframe),
                     to_gtsam(edge.odometry),
-                    noise.gaussian(edge.covariance),
+                    noise.odometry(edge.covariance),
                 )
             )
     lc_factor_index: dict[int, int] = {}
+    inlier_lcs = set(known_inliers) & used_indices if robust == "gnc" else set()
     for i, lc in used:
-        lc_factor_index[i] = int(factors.size())
+        if i in inlier_lcs:
+            known_factors.append(int(factors.size()))
+        else:
+            lc_factor_index[i] = int(factors.size())
         factors.add(
             gtsam.BetweenFactorPose2(
                 vertex_key(lc.sender, lc.sender_keyframe),
                 vertex_key(lc.receiver, lc.receiver_keyframe),
                 to_gtsam(lc.transform),
-                noise.loop_closure(lc.covariance),
+                lc_models[i],
             )
         )
 
@@ -245,27 +308,38 @@ def optimise(
         # the same inlier set in half the time; over the whole thesis suite GNC's mean RMSE
         # moved by at most 0.01 m (5 Byzantines) and not at all with fewer.
         gnc_params.setLambdaStep(GNC_STEP)
-        gnc_params.setKnownInliers(known_inliers)
+        gnc_params.setKnownInliers(known_factors)
         optimizer = gtsam.GncGaussNewtonOptimizer(factors, values, gnc_params)
         result = optimizer.optimize()
         factor_weights = np.asarray(optimizer.getWeights(), dtype=float)
         weights = {i: float(factor_weights[f]) for i, f in lc_factor_index.items()}
+        weights |= dict.fromkeys(inlier_lcs, 1.0)
         final_error = float(
             sum(factor_weights[f] * factors.at(f).error(result) for f in range(int(factors.size())))
         )
         iterations = None
+        converged = True
     else:
         lm = gtsam.LevenbergMarquardtOptimizer(factors, values, lm_params)
         result = lm.optimize()
         iterations = int(lm.iterations())
         final_error = float(factors.error(result))
+        stalled = iterations == 0 and initial_error > lm_params.getAbsoluteErrorTol()
+        converged = iterations < max_iterations and not stalled
         if robust == "gnc":
             iterations = None
+            weights = dict.fromkeys(inlier_lcs, 1.0)
 
     poses: dict[int, dict[int, Pose2]] = {}
     for robot in included:
         n = graph.num_keyframes(robot)
         poses[robot] = {kf: from_gtsam(result.atPose2(vertex_key(robot, kf))) for kf in range(n)}
+    converged = (
+        converged
+        and math.isfinite(final_error)
+        and final_error <= initial_error * (1 + 1e-9) + 1e-9
+        and all(math.isfinite(v) for kfs in poses.values() for p in kfs.values() for v in p)
+    )
     return MapEstimate(
         poses=poses,
         included_robots=included,
@@ -279,4 +353,7 @@ def optimise(
         initial_error=initial_error,
         final_error=final_error,
         wall_time_s=time.perf_counter() - start,
+        converged=converged,
+        rejected_loop_closures=dict(sorted(rejected.items())),
+        covariance_adjustments=dict(sorted(noise.adjusted.items())),
     )

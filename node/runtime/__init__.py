@@ -23,12 +23,13 @@ re-exported here.
 """
 
 from node.runtime.actions import Action, Listen, Publish, Request
-from node.runtime.config import MODES, Mode, NodeConfig
+from node.runtime.config import MODES, ROBUST_MODES, Mode, NodeConfig
 from node.runtime.ports import NodeStore, Optimiser
 from node.runtime.router import NodeRuntime, decode_broadcast
 
 __all__ = [
     "MODES",
+    "ROBUST_MODES",
     "Action",
     "Listen",
     "Mode",

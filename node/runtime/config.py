@@ -13,9 +13,19 @@ from node.attacks import Attack
 from node.errors import NodeError
 from node.mapping.pose_graph import LoopClosureEdge
 
-Mode = Literal["secured", "unsecured", "gnc"]
-"""Which loop closures enter the node's map (``LocalMap.usable_loop_closures``) and how."""
-MODES: tuple[Mode, ...] = ("secured", "unsecured", "gnc")
+Mode = Literal["secured", "contract-only", "gnc", "unsecured"]
+"""Which loop closures enter the node's map (``LocalMap.usable_loop_closures``) and how:
+
+- ``secured`` (default): everything the contract knows. Validated loop closures are known
+  inliers of GNC-TLS, pending ones are weighed by its robust kernel, refused ones and every
+  proposal of a sender the contract flags are left out.
+- ``contract-only``: the thesis's rule, only validated loop closures, plain least squares.
+- ``gnc``: every proposal through GNC-TLS (Swarm-SLAM's robust back end), no contract.
+- ``unsecured``: every proposal, plain least squares.
+"""
+MODES: tuple[Mode, ...] = ("secured", "contract-only", "gnc", "unsecured")
+ROBUST_MODES: frozenset[str] = frozenset({"secured", "gnc"})
+"""The modes that solve with GNC-TLS (the others with plain Levenberg-Marquardt)."""
 
 
 @dataclass(frozen=True, slots=True)

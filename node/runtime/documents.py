@@ -133,6 +133,9 @@ class Documents:
                 for e in used
             ),
             final=final,
+            converged=estimate.converged,
+            rejected_loop_closures=len(estimate.rejected_loop_closures),
+            covariance_adjustments=dict(estimate.covariance_adjustments),
         )
 
     def estimate_json(

@@ -13,7 +13,7 @@ problem cannot be solved.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from typing import Protocol
 
 from contracts.se2 import Matrix3, Pose2
@@ -80,6 +80,7 @@ class Optimiser(Protocol):
         *,
         anchor_robot: int,
         robust: RobustMode,
+        known_inliers: Collection[int] = (),
     ) -> MapEstimate:
         """The estimate of ``graph`` with ``loop_closures`` (see the module docstring)."""
         ...

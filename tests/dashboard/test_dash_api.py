@@ -247,8 +247,8 @@ def test_map_draws_loop_closures_between_optimised_keyframes(client, run):
             assert e[f"{end}_end"] == ("estimate" if in_map else "ground_truth"), e
         key = (e["sender"], r["sender_keyframe"], e["receiver"], r["receiver_keyframe"])
         assert e["used"] == (key in used)
-        if e["used"]:  # secured mode: only validated closures enter the map
-            assert e["status"] == "validated"
+        if e["used"]:  # secured mode: validated and pending closures enter, refused never
+            assert e["status"] != "refused"
     assert [e["index"] for e in edges] == sorted(e["index"] for e in edges)
 
 

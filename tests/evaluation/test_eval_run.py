@@ -194,9 +194,14 @@ def test_summary_fields(
     out = tmp_path / "eval"
     assert cli.main(["evaluate", str(recording), "--out", str(out)]) == 0
     headline = capsys.readouterr().out
-    assert "APE RMSE" in headline and "coverage 90.0%" in headline
+    assert "(secured mode, constant)" in headline and "honest APE RMSE" in headline
+    assert "over 90.0% of the honest keyframes" in headline
+    assert "dead reckoning would give 0.000 m" in headline
     assert "approved 3/4" in headline and "Byzantine validated 1/2" in headline
     s = json.loads((out / "summary.json").read_text())
+    # exact odometry from the true start: dead reckoning over the honest robot 0 is the truth
+    assert s["deadreckoning"]["rmse"] == pytest.approx(0.0, abs=1e-9)
+    assert s["deadreckoning"]["keyframes"] == KEYFRAMES
     assert (s["mode"], s["robots"], s["byzantine"], s["attack"]) == ("secured", 2, [1], "constant")
     assert (s["duration_s"], s["seed"], s["node"]) == (20.0, 7, 0)
     assert set(s["ape"]) >= {"rmse", "mean", "median", "std", "min", "max"}

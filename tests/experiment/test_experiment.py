@@ -19,7 +19,7 @@ from simulator.scenario import default_scenario
 
 # Everyone in radio range: loop closures are validated within a few simulated minutes.
 DENSE = default_scenario().with_overrides(comm_range=100.0)
-MODES = ("deadreckoning", "unsecured", "gnc", "secured")
+MODES = ("deadreckoning", "unsecured", "gnc", "contract-only", "secured")
 
 
 def spec(seed=1, byzantine=2, attack="constant:9", duration=300.0, **changes):

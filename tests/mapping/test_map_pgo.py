@@ -123,3 +123,36 @@ def test_rejects_unknown_anchor_and_mode(swarm: SyntheticSwarm) -> None:
         optimise(swarm.graph, [], anchor_robot=99)
     with pytest.raises(ValueError):
         optimise(swarm.graph, [], anchor_robot=0, robust="huber")  # type: ignore[arg-type]
+
+
+def test_known_inliers_keep_full_weight_and_the_rest_are_weighed(swarm: SyntheticSwarm) -> None:
+    # The secured mode's contract: a loop closure the contract validated is never voted out,
+    # the others are weighed by GNC. Trusting a corrupted edge shows the trust is real.
+    trusted_bad, other_bad = 5, 9
+    edges = list(swarm.loop_closures)
+    edges[trusted_bad] = corrupt(edges[trusted_bad])
+    edges[other_bad] = corrupt(edges[other_bad])
+    plain = optimise(swarm.graph, edges, 0, robust="gnc")
+    assert set(plain.outliers()) == {trusted_bad, other_bad}
+    trusting = optimise(swarm.graph, edges, 0, robust="gnc", known_inliers={trusted_bad, 0})
+    assert trusting.inlier_weights[trusted_bad] == 1.0
+    assert trusting.inlier_weights[0] == 1.0
+    assert trusting.inlier_weights[other_bad] < 0.05
+    trusting_rmse = ape(trusting.poses, swarm.ground_truth).rmse
+    assert trusting_rmse > 2 * ape(plain.poses, swarm.ground_truth).rmse
+
+
+def test_only_known_inliers_is_least_squares(swarm: SyntheticSwarm) -> None:
+    every = set(range(len(swarm.loop_closures)))
+    lm = optimise(swarm.graph, swarm.loop_closures, 0)
+    trusted = optimise(swarm.graph, swarm.loop_closures, 0, robust="gnc", known_inliers=every)
+    assert trusted.inlier_weights == dict.fromkeys(every, 1.0)
+    for robot in lm.poses:
+        for kf in (0, 70, 149):
+            assert trusted.poses[robot][kf] == pytest.approx(lm.poses[robot][kf], abs=1e-9)
+
+
+def test_known_inliers_are_ignored_by_least_squares(swarm: SyntheticSwarm) -> None:
+    lm = optimise(swarm.graph, swarm.loop_closures, 0)
+    again = optimise(swarm.graph, swarm.loop_closures, 0, known_inliers={1, 2})
+    assert again.inlier_weights == {} and again.poses == lm.poses

@@ -1,5 +1,6 @@
 """The node runtime on the in-memory bus: determinism, security, proximity filter, bad input."""
 
+import dataclasses
 import json
 
 import pytest
@@ -50,6 +51,33 @@ def test_chains_converge_and_byzantine_closures_never_validate(attacked_run):
     assert contract.reputation[6] == contract.reputation[7] == 0
 
 
+def test_secured_mode_trusts_validated_weighs_pending_and_leaves_out_flagged(
+    attacked_run, monkeypatch
+):
+    node = attacked_run.nodes[0]
+    contract = node.ledger.state.contract
+    validated = [r.proposal for r in contract.records if r.status is Status.VALIDATED]
+    pending = [r.proposal for r in contract.records if r.status is Status.PENDING]
+    refused = [r.proposal for r in contract.records if r.status is Status.REFUSED]
+    assert validated and pending
+    proposals, inliers = node.local_map.map_inputs("secured")
+    assert proposals[: len(validated)] == validated
+    assert inliers == set(range(len(validated)))
+    assert {p.edge_key for p in proposals[len(validated) :]} == {p.edge_key for p in pending}
+    assert not {p.edge_key for p in refused} & {p.edge_key for p in proposals}
+    assert node.usable_loop_closures("contract-only") == validated
+    estimate, _ = node.optimise_map("secured")
+    assert estimate.robust == "gnc"
+    assert all(estimate.inlier_weights[i] == 1.0 for i in inliers if i in estimate.inlier_weights)
+    # Byzantine 6 proposed; once the contract flags it, none of its proposals enter the map.
+    assert any(p.sender == 6 for p in proposals)
+    monkeypatch.setattr(
+        type(contract), "flagged_senders", lambda self: frozenset({6}), raising=False
+    )
+    flagged, _ = node.local_map.map_inputs("secured")
+    assert flagged == [p for p in proposals if p.sender != 6]
+
+
 def test_a_different_seed_gives_a_different_run(attacked_run):
     spec = RunConfig(DENSE, byzantine=(6, 7), attack="constant:9", mode="secured", seed=4)
     assert fingerprint(run_in_process(spec)) != fingerprint(attacked_run)
@@ -60,6 +88,22 @@ def make_node(robot=1, **config):
     return NodeRuntime(
         NodeConfig(robot=robot, **config), genesis, crypto.dev_key(robot), optimiser=optimise
     )
+
+
+def test_a_map_that_did_not_converge_is_refused_and_counted():
+    genesis = make_dev_genesis(4, swarm="t")
+
+    def stalled(graph, loop_closures, **kwargs):
+        return dataclasses.replace(optimise(graph, loop_closures, **kwargs), converged=False)
+
+    node = NodeRuntime(NodeConfig(robot=1), genesis, crypto.dev_key(1), optimiser=stalled)
+    node.local_map.publish_estimate(final=True)
+    assert node.counters["dropped:pgo:not_converged"] == 1
+    assert node.latest_estimate_json is None and node.counters["pgo_runs"] == 0
+    healthy = make_node()
+    healthy.local_map.publish_estimate(final=True)
+    assert healthy.latest_estimate_json is not None
+    assert healthy.latest_estimate_json["converged"] is True
 
 
 def test_proximity_filter_drops_peers_out_of_range():
