@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from bftslam.bench_pgo import SyntheticSwarm, make_synthetic_swarm
-from runfiles.ape import ape
 from contracts.se2 import Matrix3
 from node.mapping.covariance import (
     LOOP_CLOSURE_BOUNDS,
@@ -20,6 +19,7 @@ from node.mapping.covariance import (
 from node.mapping.incremental import IncrementalMapper
 from node.mapping.pgo import optimise
 from node.mapping.pose_graph import PoseGraph
+from runfiles.ape import ape
 
 LC = (0.0025, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 1e-4)
 INDEFINITE: Matrix3 = (1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, -1.0)  # det > 0, not PD
