@@ -18,6 +18,7 @@ renamed everywhere (``tests/cli/test_node_args.py`` round-trips every field).
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,17 @@ def last_ids(robots: int, count: int) -> tuple[int, ...]:
     """The Byzantine robots of a swarm of ``robots`` with ``count`` of them: the last ids (the
     thesis's convention, everywhere a run is described by a count)."""
     return tuple(range(robots - count, robots))
+
+
+def parse_pose(text: str) -> tuple[float, float, float]:
+    """``X,Y,THETA`` as three finite floats (an argparse type)."""
+    try:
+        x, y, theta = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,THETA") from None
+    if not all(math.isfinite(v) for v in (x, y, theta)):
+        raise argparse.ArgumentTypeError(f"{text!r}: not finite")
+    return (x, y, theta)
 
 
 @dataclass(frozen=True)
@@ -59,7 +71,8 @@ _FLAGS: tuple[_Flag, ...] = (
     _Flag(
         "mode",
         "--mode",
-        "which loop closures enter the map (default %(default)s)",
+        "how the map is made: secured, contract-only, gnc or unsecured (README.md, Modes; "
+        "default %(default)s)",
         choices=MODES,
     ),
     _Flag(
@@ -69,6 +82,14 @@ _FLAGS: tuple[_Flag, ...] = (
         metavar="KIND[:PARAM][@GROUP]",
     ),
     _Flag("seed", "--seed", "seed of the node's own randomness (default %(default)s)", int),
+    _Flag(
+        "start_pose",
+        "--start-pose",
+        "this robot's starting pose in the world frame, when it knows it (read only by the "
+        "world-frame attacks constant-world and random-world; default: its odometry frame)",
+        parse_pose,
+        "X,Y,THETA",
+    ),
     _Flag(
         "proximity_filter",
         "--no-proximity-filter",
@@ -84,7 +105,7 @@ _FLAGS: tuple[_Flag, ...] = (
     ),
 )
 
-_CONFIG_FLAGS = {"robot", "mode", "seed", "proximity_filter", "pgo_interval_s"}
+_CONFIG_FLAGS = {"robot", "mode", "seed", "start_pose", "proximity_filter", "pgo_interval_s"}
 """``NodeConfig`` fields a node flag sets (besides ``attack``, which is parsed)."""
 
 
@@ -99,6 +120,7 @@ class NodeArgs:
     mode: Mode = "secured"
     attack: str | None = None
     seed: int = 0
+    start_pose: tuple[float, float, float] | None = None
     proximity_filter: bool = True
     pgo_interval_s: float = 60.0
 
@@ -134,6 +156,8 @@ class NodeArgs:
             if f.negated:
                 if not value:
                     argv.append(f.flag)
+            elif isinstance(value, tuple):
+                argv += [f.flag, ",".join(repr(float(v)) for v in value)]
             elif value is not None:
                 argv += [f.flag, str(value)]  # str(float) is its repr: exact
         return argv
@@ -188,11 +212,15 @@ class RunConfig:
     def node_config(self, robot: int) -> NodeConfig:
         """What node ``robot`` is asked to be."""
         attack = self.attack if robot in self.byzantine else None
+        poses = self.scenario.initial_poses
+        # A Byzantine robot knows where it started (world-frame attacks read it).
+        start = poses[robot] if attack and robot < len(poses) else None
         return NodeConfig(
             robot=robot,
             mode=self.mode,
             attack=parse_attack(attack, group=self.byzantine),
             seed=self.seed,
+            start_pose=start,
             proximity_filter=self.proximity_filter,
             **self.node_overrides,
         )

@@ -7,7 +7,8 @@ places where an honest node proposes, signs transactions and produces blocks:
 =====================  ===========================================  ==========================
 hook                   called                                       overridden by
 =====================  ===========================================  ==========================
-``distort``            on each own measurement, before signing it   constant, random, collude,
+``distort``            on each own measurement, before signing it   constant, random, their
+                                                                    -world variants, collude,
                                                                     swap
 ``after_transaction``  after each own proposal was signed and sent  replay, sybil
 ``before_block``       on each clock tick, before block production  spam, flood
@@ -25,6 +26,16 @@ reproducible. What each kind does, and what the honest nodes do about it (``test
   proposal (thesis: ``D = 9``). Its triangles do not close: never validated.
 - ``random:D``: adds independent ``U[-D, D]`` metres to ``dx`` and ``dy`` (thesis: ``D = 9``).
   Validated only through chance triangles.
+- ``constant-world:D`` and ``random-world:D``: the same offsets fixed in the world frame, the
+  thesis's literal "+9 m on x and y" (its loop closures were world-frame translations). The
+  transform is in the sender keyframe's frame, so the world offset ``o`` enters it rotated,
+  ``R(-h) o``, with ``h`` the sender keyframe's heading in the world as the attacker knows it:
+  its starting heading (``AttackContext.start_pose``, ``NodeConfig.start_pose``: the in-process
+  swarm and ``bftslam swarm`` give each robot its starting pose) plus its odometry heading
+  ``sender_pose[2]`` (so up to its heading drift). Without a known start the robot's
+  odometry frame is its world. Unlike ``constant:D`` (two attackers facing opposite ways
+  cancel, ``R(a)(D, D) + R(a + pi)(D, D) = 0``), two ``constant-world`` offsets in one triangle
+  add up: no chance triangle between them.
 - ``collude:D@i,j,...``: a colluding group, the robots ``i, j, ...`` (every robot given the
   attack; ``bftslam swarm`` fills the group from its Byzantine ids, see ``with_group``). The
   colluder of rank ``r`` in the sorted group pretends that its whole trajectory is shifted by
@@ -89,6 +100,7 @@ reproducible. What each kind does, and what the honest nodes do about it (``test
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -108,7 +120,9 @@ from node.wire import MAX_CHUNK_KEYFRAMES, PoseGraphChunk
 
 ATTACK_KINDS = (
     "constant",
+    "constant-world",
     "random",
+    "random-world",
     "collude",
     "spam",
     "sybil",
@@ -145,6 +159,9 @@ class AttackContext:
     next_nonce: int
     memory: dict[str, Any]
     counters: Counter[str]
+    start_pose: Pose2 = IDENTITY
+    """The robot's starting pose in the world frame as it knows it (``NodeConfig.start_pose``;
+    identity when unknown: its odometry frame is then its world)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -227,6 +244,43 @@ class RandomOffset(Attack):
         ox, oy = ctx.rng.uniform(-self.bound, self.bound, size=2)
         dx, dy, dtheta = proposal.transform
         return replace(proposal, transform=(dx + float(ox), dy + float(oy), dtheta))
+
+
+def world_offset(proposal: LoopClosureProposal, ctx: AttackContext, ox: float, oy: float) -> Pose2:
+    """``proposal``'s transform with the world-frame offset ``(ox, oy)`` added to its
+    translation: ``t + R(-h) (ox, oy)``, ``h`` = start heading + the sender keyframe's odometry
+    heading (``sender_pose``; the start heading alone without one)."""
+    heading = ctx.start_pose[2] + (proposal.sender_pose[2] if proposal.sender_pose else 0.0)
+    c, s = math.cos(heading), math.sin(heading)
+    dx, dy, dtheta = proposal.transform
+    return (dx + c * ox + s * oy, dy - s * ox + c * oy, dtheta)
+
+
+@dataclass(frozen=True, slots=True)
+class WorldConstantOffset(Attack):
+    """``+offset`` metres on world ``x`` and ``y`` (the thesis's literal attack)."""
+
+    kind: ClassVar[str] = "constant-world"
+    offset: float
+    spec: str = ""
+
+    def distort(self, proposal: LoopClosureProposal, ctx: AttackContext) -> LoopClosureProposal:
+        """Shift the receiver's claimed world position by ``(offset, offset)``."""
+        return replace(proposal, transform=world_offset(proposal, ctx, self.offset, self.offset))
+
+
+@dataclass(frozen=True, slots=True)
+class WorldRandomOffset(Attack):
+    """Independent ``U[-bound, bound]`` metres on world ``x`` and ``y``."""
+
+    kind: ClassVar[str] = "random-world"
+    bound: float
+    spec: str = ""
+
+    def distort(self, proposal: LoopClosureProposal, ctx: AttackContext) -> LoopClosureProposal:
+        """Shift the receiver's claimed world position by a uniform random vector."""
+        ox, oy = ctx.rng.uniform(-self.bound, self.bound, size=2)
+        return replace(proposal, transform=world_offset(proposal, ctx, float(ox), float(oy)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -520,7 +574,9 @@ _FLOOD_ENTRIES = (
 
 _DEFAULTS: dict[str, float] = {
     "constant": 9.0,
+    "constant-world": 9.0,
     "random": 9.0,
+    "random-world": 9.0,
     "collude": 2.0,
     "spam": 64,
     "sybil": 3,
@@ -553,6 +609,10 @@ def parse_attack(spec: str | None, group: Sequence[int] | None = None) -> Attack
         return ConstantOffset(value, spec)
     if kind == "random":
         return RandomOffset(value, spec)
+    if kind == "constant-world":
+        return WorldConstantOffset(value, spec)
+    if kind == "random-world":
+        return WorldRandomOffset(value, spec)
     if kind == "collude":
         return Collude(value, _group(spec, group_text if at else None, group), spec)
     count, low = int(value), (1 if kind == "swap" else 0)

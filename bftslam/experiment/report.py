@@ -56,6 +56,18 @@ def _mean_std(values: Sequence[float]) -> str:
     return f"{statistics.fmean(values):.3f} ± {statistics.stdev(values):.3f}"
 
 
+def _modes(rows: Sequence[Row]) -> list[str]:
+    """The modes present in ``rows``, in ``MODE_ORDER``."""
+    return [m for m in MODE_ORDER if any(r["mode"] == m for r in rows)]
+
+
+def _rmse_coverage(rows: Sequence[Row], mode: str, **where: Any) -> str:
+    """``RMSE mean ± std (coverage)`` of ``mode``: an RMSE only counts next to its coverage."""
+    rmse = _mean_std(_values(rows, "rmse", mode=mode, **where))
+    coverage = _mean(_values(rows, "coverage", mode=mode, **where))
+    return rmse if coverage is None else f"{rmse} ({coverage:.0%})"
+
+
 def _table(header: Sequence[str], body: Sequence[Sequence[str]]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in body]
@@ -105,6 +117,9 @@ def write_report(suite: Suite, result: SuiteResult, figures: Sequence[Path], out
     attacks = [r for r in rows if r.get("study") == "attacks"]
     if attacks:
         lines += _attacks_section(attacks)
+    near_gate = [r for r in rows if r.get("study") == "near_gate"]
+    if near_gate:
+        lines += _attacks_section(near_gate, "Near-gate offsets (hardest to tell from noise)")
     scale = [r for r in rows if r.get("study") == "scale"]
     if scale:
         lines += _scale_section(scale)
@@ -133,14 +148,15 @@ def _byzantine_section(rows: Sequence[Row]) -> list[str]:
     attacks = sorted({r["attack"] for r in rows if r["attack"] != "none"})
     lines = ["## RMSE against Byzantine robots", ""]
     for attack in attacks:
-        lines.append(f"### attack `{attack}` (APE RMSE of honest robots, m, mean ± std over seeds)")
+        lines.append(
+            f"### attack `{attack}` (APE RMSE of honest robots, m, mean ± std over seeds, "
+            "with the share of honest keyframes in the map)"
+        )
         lines.append("")
         body = []
         for c in counts:
             att = "none" if c == 0 else attack
-            cells = [
-                _mean_std(_values(rows, "rmse", mode=m, byzantine=c, attack=att)) for m in modes
-            ]
+            cells = [_rmse_coverage(rows, m, byzantine=c, attack=att) for m in modes]
             cov = _mean(_values(rows, "coverage", mode="secured", byzantine=c, attack=att))
             share = _mean(_values(rows, "approved_share", mode="secured", byzantine=c, attack=att))
             bv = _values(rows, "byzantine_validated", mode="secured", byzantine=c, attack=att)
@@ -293,8 +309,9 @@ def _levels_section(rows: Sequence[Row]) -> list[str]:
     return lines + _table(["security level", "validated loop closures", "share"], body)
 
 
-def _attacks_section(rows: Sequence[Row]) -> list[str]:
-    lines = ["## Every attack (secured vs unsecured)", ""]
+def _attacks_section(rows: Sequence[Row], title: str = "Every attack") -> list[str]:
+    lines = [f"## {title} (RMSE with coverage, every mode)", ""]
+    modes = _modes(rows)
     body = []
     for attack in sorted({r["attack"] for r in rows}):
         c = sorted({int(r["byzantine"]) for r in rows if r["attack"] == attack})[0]
@@ -306,9 +323,7 @@ def _attacks_section(rows: Sequence[Row]) -> list[str]:
             [
                 f"`{attack}`",
                 str(c),
-                _mean_std(_values(rows, "rmse", mode="secured", **where)),
-                _mean_std(_values(rows, "rmse", mode="unsecured", **where)),
-                _fmt(_mean(_values(rows, "coverage", mode="secured", **where)), ".1%"),
+                *(_rmse_coverage(rows, m, **where) for m in modes),
                 _fmt(_mean(_values(rows, "validated", mode="secured", **where)), ".0f"),
                 f"{int(sum(bv))} ({int(sum(bh))})" if bv else "–",
                 f"{sum(agree):.0f}/{len(agree)}" if agree else "–",
@@ -318,9 +333,7 @@ def _attacks_section(rows: Sequence[Row]) -> list[str]:
         [
             "attack",
             "Byzantine",
-            "RMSE secured",
-            "RMSE unsecured",
-            "coverage",
+            *(f"RMSE {m}" for m in modes),
             "validated",
             "Byzantine validated (harmful)",
             "heads agree",
@@ -331,6 +344,7 @@ def _attacks_section(rows: Sequence[Row]) -> list[str]:
 
 def _collusion_section(rows: Sequence[Row], title: str) -> list[str]:
     lines = [f"## {title}", ""]
+    modes = _modes(rows)
     body = []
     for attack in sorted({r["attack"] for r in rows}):
         for c in sorted({int(r["byzantine"]) for r in rows if r["attack"] == attack}):
@@ -344,9 +358,7 @@ def _collusion_section(rows: Sequence[Row], title: str) -> list[str]:
                         str(c),
                         str(t),
                         f"{_mean(bv):.1f} ({_mean(bh) or 0:.1f})" if bv else "–",
-                        _mean_std(_values(rows, "rmse", mode="secured", **where)),
-                        _mean_std(_values(rows, "rmse", mode="unsecured", **where)),
-                        _fmt(_mean(_values(rows, "coverage", mode="secured", **where)), ".1%"),
+                        *(_rmse_coverage(rows, m, **where) for m in modes),
                         _fmt(_mean(_values(rows, "validated", mode="secured", **where)), ".0f"),
                     ]
                 )
@@ -356,9 +368,7 @@ def _collusion_section(rows: Sequence[Row], title: str) -> list[str]:
             "Byzantine",
             "threshold",
             "Byzantine validated (harmful), mean",
-            "RMSE secured",
-            "RMSE unsecured",
-            "coverage (secured)",
+            *(f"RMSE {m}" for m in modes),
             "validated",
         ],
         body,
@@ -387,14 +397,13 @@ def _collusion_section(rows: Sequence[Row], title: str) -> list[str]:
 
 def _scale_section(rows: Sequence[Row]) -> list[str]:
     lines = ["## Scale (tiled arena, constant density)", ""]
+    modes = _modes(rows)
     body = []
     for n in sorted({int(r["robots"]) for r in rows}):
         body.append(
             [
                 str(n),
-                _mean_std(_values(rows, "rmse", mode="secured", robots=n)),
-                _mean_std(_values(rows, "rmse", mode="unsecured", robots=n)),
-                _fmt(_mean(_values(rows, "coverage", mode="secured", robots=n)), ".1%"),
+                *(_rmse_coverage(rows, m, robots=n) for m in modes),
                 _fmt(_mean(_values(rows, "validated", mode="secured", robots=n)), ".0f"),
                 _fmt(_mean(_values(rows, "byzantine_validated", mode="secured", robots=n)), ".0f"),
                 _fmt(_mean(_values(rows, "sim_wall_s", robots=n)), ".1f"),
@@ -403,9 +412,7 @@ def _scale_section(rows: Sequence[Row]) -> list[str]:
     return lines + _table(
         [
             "robots",
-            "RMSE secured",
-            "RMSE unsecured",
-            "coverage",
+            *(f"RMSE {m}" for m in modes),
             "validated",
             "Byzantine validated",
             "sim wall (s)",

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from contracts.se2 import Pose2
 from node.attacks import Attack
 from node.errors import NodeError
 from node.mapping.pose_graph import LoopClosureEdge
@@ -36,6 +37,9 @@ class NodeConfig:
     mode: Mode = "secured"
     attack: Attack | None = None
     seed: int = 0
+    start_pose: Pose2 | None = None
+    """The robot's starting pose in the world frame when it knows it (only world-frame attacks,
+    ``constant-world`` and ``random-world``, read it; ``None``: its odometry frame)."""
     proximity_filter: bool = True
     head_interval_s: float = 1.0
     status_interval_s: float = 5.0

@@ -24,6 +24,7 @@ import numpy as np
 
 from contracts import LoopClosureProposal
 from contracts.odometry import OdometryCommitment, OdometryEntry
+from contracts.se2 import IDENTITY
 from node.attacks import AttackContext, BlockPlan, Injection
 from node.evidence import EquivocationEvidence, make_evidence_tx
 from node.messages import LoopClosureMeasurement
@@ -286,6 +287,7 @@ class Proposer:
             self.nonce,
             self.attack_memory,
             ctx.counters,
+            ctx.config.start_pose or IDENTITY,
         )
 
     def _inject(self, injection: Injection) -> None:

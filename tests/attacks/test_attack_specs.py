@@ -3,13 +3,16 @@ the documentation of every kind."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import node.attacks as attacks_module
-from contracts import LoopClosureProposal
+from contracts import ContractParams, LoopClosureContract, LoopClosureProposal, Status
+from contracts.se2 import Pose2, se2_between, se2_compose
 from node.attacks import (
     ATTACK_KINDS,
     Attack,
@@ -24,6 +27,8 @@ from node.attacks import (
     Spam,
     Swap,
     Sybil,
+    WorldConstantOffset,
+    WorldRandomOffset,
     parse_attack,
     with_group,
 )
@@ -36,6 +41,9 @@ README = Path(__file__).resolve().parents[2] / "README.md"
     [
         ("constant:9", ConstantOffset(9.0, "constant:9")),
         ("random", RandomOffset(9.0, "random")),
+        ("constant-world:9", WorldConstantOffset(9.0, "constant-world:9")),
+        ("random-world:1.2", WorldRandomOffset(1.2, "random-world:1.2")),
+        ("random-world", WorldRandomOffset(9.0, "random-world")),
         ("collude:1.5@7,5,6", Collude(1.5, (5, 6, 7), "collude:1.5@7,5,6")),
         ("collude@1,2", Collude(2.0, (1, 2), "collude@1,2")),
         ("spam", Spam(64, "spam")),
@@ -72,6 +80,8 @@ def test_honest_specs() -> None:
         ("forge:1", "takes no parameter"),
         ("equivocate@1,2", "takes no parameter"),
         ("replay@1,2", "only collude takes a group"),
+        ("constant-world@1,2", "only collude takes a group"),
+        ("random-world:-3", ">= 0"),
     ],
 )
 def test_bad_specs_raise_one_line(spec: str, fragment: str) -> None:
@@ -115,6 +125,64 @@ def test_random_offset_draws_from_the_node_generator() -> None:
     assert RandomOffset(9.0).distort(proposal, ctx) == a  # same generator, same offset
     assert a.transform != proposal.transform and a.transform[2] == 0.0
     assert all(abs(v - w) <= 9.0 for v, w in zip(a.transform, proposal.transform, strict=True))
+
+
+@pytest.mark.parametrize("start", [(0.0, 0.0, 0.0), (-7.0, 3.0, math.pi), (2.0, 1.0, -1.2)])
+def test_world_offsets_move_the_receiver_by_d_on_world_x_and_y(start: Pose2) -> None:
+    # The thesis's literal attack: the receiver keyframe's world position claimed +9 m on x and
+    # y, whichever way the sender faces; the body-frame constant:9 rotates with the sender.
+    from attack_harness import Swarm
+
+    ctx = Swarm(3).nodes[0].proposer.attack_context()
+    ctx = dataclasses.replace(ctx, start_pose=start)
+    sender_odometry: Pose2 = (1.5, -2.0, 0.7)
+    sender_world = se2_compose(start, sender_odometry)
+    receiver_world: Pose2 = (sender_world[0] + 0.3, sender_world[1] - 0.2, 2.0)
+    truth = se2_between(sender_world, receiver_world)
+    proposal = LoopClosureProposal(
+        "s", 0, 2, 1, 4, truth, sender_pose=sender_odometry, receiver_pose=(0.0, 0.0, 0.0)
+    )
+    claimed = se2_compose(sender_world, WorldConstantOffset(9.0).distort(proposal, ctx).transform)
+    assert claimed == pytest.approx((receiver_world[0] + 9, receiver_world[1] + 9, 2.0))
+    body = se2_compose(sender_world, ConstantOffset(9.0).distort(proposal, ctx).transform)
+    assert body[:2] != pytest.approx(claimed[:2])  # the body-frame variant is not world-fixed
+    ctx.rng = np.random.default_rng(5)
+    random_world = WorldRandomOffset(9.0).distort(proposal, ctx).transform
+    ctx.rng = np.random.default_rng(5)
+    ox, oy = ctx.rng.uniform(-9.0, 9.0, size=2)
+    moved = se2_compose(sender_world, random_world)
+    assert moved[:2] == pytest.approx((receiver_world[0] + ox, receiver_world[1] + oy))
+
+
+@pytest.mark.parametrize(
+    ("attack", "validated"), [(ConstantOffset(9.0), True), (WorldConstantOffset(9.0), False)]
+)
+def test_two_byzantine_senders_facing_opposite_ways(attack: Attack, validated: bool) -> None:
+    # Robots 1 and 2 attack; robot 1 faces east, robot 2 west. constant:9 in the sender frame
+    # cancels around the triangle, R(a)(9, 9) + R(a + pi)(9, 9) = 0: a chance triangle
+    # validates. Fixed in the world frame the two offsets add up to (18, 18) m: refused by the
+    # gate, whatever the headings.
+    from attack_harness import Swarm
+
+    ctx = Swarm(3).nodes[0].proposer.attack_context()
+    world: dict[int, Pose2] = {0: (0.0, 0.0, 0.5), 1: (1.0, 0.2, 0.0), 2: (0.4, 1.1, math.pi)}
+    contract = LoopClosureContract(ContractParams(), (0, 1, 2))
+    for sender, receiver in ((0, 1), (1, 2), (2, 0)):
+        proposal = LoopClosureProposal(
+            "s",
+            sender,
+            10,
+            receiver,
+            10,
+            se2_between(world[sender], world[receiver]),
+            sender_pose=world[sender],  # odometry frame = world frame (start pose identity)
+            receiver_pose=world[receiver],
+        )
+        if sender != 0:
+            proposal = attack.distort(proposal, ctx)
+        contract.propose(proposal)
+    statuses = {r.status for r in contract.records}
+    assert statuses == ({Status.VALIDATED} if validated else {Status.PENDING})
 
 
 @pytest.mark.parametrize("kind", ATTACK_KINDS)

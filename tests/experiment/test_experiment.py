@@ -94,7 +94,7 @@ def test_shipped_suites_load_and_expand():
     thesis = load_suite("thesis")
     runs = thesis.runs()
     byzantine = [r for r in runs if r.study == "byzantine"]
-    assert len(byzantine) == 5 * (1 + 5 * 2)
+    assert len(byzantine) == 5 * (1 + 5 * 4)  # 0 Byzantines once, 1..5 with 4 attacks
     assert {r.attack for r in byzantine if r.byzantine == 0} == {"none"}
     assert all(set(r.modes) == set(MODES) for r in byzantine)
     levels = [r for r in runs if r.study == "security_levels"]
