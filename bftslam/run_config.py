@@ -156,8 +156,8 @@ class NodeArgs:
             if f.negated:
                 if not value:
                     argv.append(f.flag)
-            elif isinstance(value, tuple):
-                argv += [f.flag, ",".join(repr(float(v)) for v in value)]
+            elif isinstance(value, tuple):  # one word: a leading "-" is no flag
+                argv.append(f"{f.flag}={','.join(repr(float(v)) for v in value)}")
             elif value is not None:
                 argv += [f.flag, str(value)]  # str(float) is its repr: exact
         return argv

@@ -22,6 +22,7 @@ NON_DEFAULT = NodeArgs(
     mode="gnc",
     attack="collude:2.5@4,5",
     seed=17,
+    start_pose=(-7.0, 3.25, 0.1 + 0.2),
     proximity_filter=False,
     pgo_interval_s=612.125,
 )

@@ -69,13 +69,17 @@ def test_secured_mode_trusts_validated_weighs_pending_and_leaves_out_flagged(
     estimate, _ = node.optimise_map("secured")
     assert estimate.robust == "gnc"
     assert all(estimate.inlier_weights[i] == 1.0 for i in inliers if i in estimate.inlier_weights)
-    # Byzantine 6 proposed; once the contract flags it, none of its proposals enter the map.
-    assert any(p.sender == 6 for p in proposals)
+    # The contract's negative evidence flags Byzantine robots (their proposals are refused);
+    # once it flags a sender, none of its proposals enter the map, validated or pending.
+    caught = contract.flagged_senders()
+    assert caught and set(caught) <= {6, 7}
+    assert not any(p.sender in caught for p in proposals)
+    victim = proposals[len(validated)].sender
     monkeypatch.setattr(
-        type(contract), "flagged_senders", lambda self: frozenset({6}), raising=False
+        type(contract), "flagged_senders", lambda self: [*caught, victim], raising=False
     )
     flagged, _ = node.local_map.map_inputs("secured")
-    assert flagged == [p for p in proposals if p.sender != 6]
+    assert flagged == [p for p in proposals if p.sender != victim] != proposals
 
 
 def test_a_different_seed_gives_a_different_run(attacked_run):
