@@ -30,6 +30,11 @@ MAGIC_GENESIS = 0x47  # "G"
 GENESIS_VERSION = 2
 MAX_SWARM_LENGTH = 64
 MAX_AUTHORITIES = 1024
+MAX_TIME_S = 1e12
+"""Largest genesis time (s, ~31,700 years): block timestamps are u64 milliseconds, and a swarm
+adds its run to it."""
+MAX_SPAN_S = 1e9
+"""Largest block period, out-of-turn delay and drift (s): sums of them stay within u64 ms."""
 
 Authority = tuple[int, bytes]
 """``(robot id, 32-byte Ed25519 public key)``."""
@@ -84,12 +89,13 @@ class Genesis:
             raise GenesisError(f"signer_limit must be in 1..{n}, got {self.signer_limit}")
         for name in ("block_period_s", "out_of_turn_delay_s", "max_future_drift_s"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1e308:
-                raise GenesisError(f"{name} must be a finite number >= 0")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < MAX_SPAN_S:
+                raise GenesisError(f"{name} must be a number in [0, {MAX_SPAN_S:g}) s")
         if not self.block_period_s > 0:
             raise GenesisError("block_period_s must be > 0")
-        if not isinstance(self.genesis_time, (int, float)) or not 0 <= self.genesis_time < 1e308:
-            raise GenesisError("genesis_time must be a finite number >= 0")
+        t = self.genesis_time
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not 0 <= t < MAX_TIME_S:
+            raise GenesisError(f"genesis_time must be a number in [0, {MAX_TIME_S:g}) s")
         for name in ("max_block_txs", "max_tx_bytes", "max_block_bytes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 0 < v < 2**32:

@@ -116,3 +116,13 @@ def test_consensus_rules() -> None:
     light = consensus.fork_choice_key(4, b"\x00" * 32)
     assert heavy > light
     assert consensus.fork_choice_key(4, b"\x01" * 32) > consensus.fork_choice_key(4, b"\x02" * 32)
+
+
+@pytest.mark.parametrize(
+    "field", [{"genesis_time": 2.0**64}, {"block_period_s": 1e300}, {"max_future_drift_s": 1e19}]
+)
+def test_genesis_times_fit_the_wire(field: dict[str, float]) -> None:
+    """A genesis time beyond u64 milliseconds passed validation and ``Ledger(genesis)`` then
+    raised ``struct.error`` (fuzzed)."""
+    with pytest.raises(GenesisError, match="must be a number in"):
+        make_dev_genesis(4, **field)  # type: ignore[arg-type]
