@@ -21,8 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from node.keys import Keys
+from runfiles.recording.foxglove import FoxgloveDeriver
 from runfiles.recording.payloads import Undecodable, decode_payload, undecodable_record
-from runfiles.recording.writer import RunWriter
+from runfiles.recording.writer import RunWriter, sim_time_ns
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +72,7 @@ class Recorder:
         self._writer: RunWriter | None = None
         self._thread: threading.Thread | None = None
         self._summary: RecordSummary | None = None
+        self._deriver = FoxgloveDeriver(self.keys.prefix)
 
     @property
     def key_expr(self) -> str:
@@ -119,9 +121,10 @@ class Recorder:
             record = decode_payload(topic, payload)
             try:
                 writer.write(key, record, log_time)
-                return
             except ValueError as exc:
                 raise Undecodable("not_json", str(exc)) from None
+            self._write_derived(writer, key, record, log_time)
+            return
         except Undecodable as bad:
             with self._lock:
                 self._undecodable[bad.reason] += 1
@@ -137,6 +140,20 @@ class Recorder:
             log.exception("recorder: cannot write a message on %s", key)
             with self._lock:
                 self._dropped += 1
+
+    def _write_derived(
+        self, writer: RunWriter, key: str, record: dict[str, Any], log_time: int
+    ) -> None:
+        """The Foxglove channels derived from ``record`` (``runfiles.recording.foxglove``)."""
+        publish = sim_time_ns(record)
+        for topic, schema, message in self._deriver.derive(key, record):
+            try:
+                writer.write_derived(
+                    topic, schema, message, log_time, log_time if publish is None else publish
+                )
+            except ValueError:
+                with self._lock:
+                    self._undecodable["derived"] += 1
 
     def stop(self) -> RecordSummary:
         """Drain the queue, finish and close the file, return the summary (idempotent)."""

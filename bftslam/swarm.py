@@ -37,7 +37,7 @@ from bftslam.run_config import RunConfig, last_ids
 from bftslam.swarm_faults import FaultRunner, load_fault_schedule
 from node import crypto
 from node.attacks import AttackError
-from node.documents import RunInfo
+from node.documents import NodeStatus, RunInfo
 from node.errors import NodeError
 from node.genesis import save_genesis
 from node.keys import Keys
@@ -245,7 +245,7 @@ class SwarmWatcher:
         self.transport = transport
         self.keys = keys
         self.sim_t = 0.0
-        self.statuses: dict[int, dict[str, Any]] = {}
+        self.statuses: dict[int, NodeStatus] = {}
         self.final: set[int] = set()
         self.changed = threading.Event()
         self._lock = threading.Lock()
@@ -261,21 +261,21 @@ class SwarmWatcher:
     def _on_status(self, key: str, payload: bytes) -> None:
         parsed = self.keys.parse(key)
         try:
-            status = json.loads(payload)
-        except ValueError:
+            status = NodeStatus.from_json(json.loads(payload))
+        except (ValueError, RecursionError, NodeError):
             return
-        if parsed is None or parsed[0] is None or not isinstance(status, dict):
+        if parsed is None or parsed[0] is None:
             return
         with self._lock:
             self.statuses[parsed[0]] = status
-            if status.get("final"):
+            if status.final:
                 self.final.add(parsed[0])
         self.changed.set()
 
     def heads_agree(self) -> bool:
         """True when every node's latest status names the same head."""
         with self._lock:
-            heads = {s.get("head", {}).get("hash") for s in self.statuses.values()}
+            heads = {s.head.hash for s in self.statuses.values()}
         return len(heads) == 1
 
     def seen(self) -> set[int]:
@@ -515,9 +515,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                         # readers keep the last copy.
                         next_run_info = time.monotonic() + RUN_INFO_PERIOD_S
                         transport.publish(run_key, json.dumps(run_meta.to_json()).encode())
-                    heights = [
-                        s.get("head", {}).get("height", 0) for s in watcher.statuses.values()
-                    ]
+                    heights = [s.head.height for s in watcher.statuses.values()]
                     progress.update(
                         task,
                         completed=min(watcher.sim_t, opts.duration),

@@ -289,7 +289,7 @@ def simulate(
     if not transport.wait_for_subscribers(run_key, 15.0):
         raise RunFailure("the recorder did not subscribe in time (see logs/recorder.log)")
     meta = opts.run_metadata(time.time())
-    transport.publish(run_key, json.dumps(meta).encode())
+    transport.publish(run_key, json.dumps(meta.to_json()).encode())
     argv = [
         "simulate",
         f"--swarm={opts.swarm}",

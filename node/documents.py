@@ -14,21 +14,42 @@ module parses these shapes another way. Pure: no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
-from node.jsondoc import OMIT_NONE, JsonDocument, JsonObject
+from node.jsondoc import JsonDocument, JsonObject, entries, wrapped
 
 LoopClosureStatus = Literal["pending", "validated", "refused"]
+VERSION = 2
+"""Version 2: id-keyed objects and nested arrays became arrays of objects (message paths reach
+them), and ``null`` fields are left out."""
 
-PoseRow = tuple[int, float, float, float]
-"""``(keyframe, x, y, theta)`` of one pose of an estimate."""
-LoopClosureRow = tuple[int, int, int, int, float, float, float]
-"""``(sender, sender_keyframe, receiver, receiver_keyframe, dx, dy, dtheta)``."""
+
+class PoseRow(NamedTuple):
+    """One pose of an estimate (JSON: ``{"keyframe", "x", "y", "theta"}``)."""
+
+    keyframe: int
+    x: float
+    y: float
+    theta: float
+
+
+class LoopClosureRow(NamedTuple):
+    """A loop closure an estimate used (JSON: an object of these fields)."""
+
+    sender: int
+    sender_keyframe: int
+    receiver: int
+    receiver_keyframe: int
+    dx: float
+    dy: float
+    dtheta: float
 
 
 @dataclass(frozen=True, kw_only=True)
 class Head(JsonDocument):
     """A chain head: height, block hash (hex) and total difficulty."""
+
+    OMIT_NULLS = True
 
     height: int
     hash: str
@@ -43,6 +64,8 @@ class Head(JsonDocument):
 class LoopClosureRecord(JsonDocument):
     """One record of the loop-closure contract, as a full status lists it."""
 
+    OMIT_NULLS = True
+
     index: int
     scene: str
     sender: int
@@ -53,7 +76,7 @@ class LoopClosureRecord(JsonDocument):
     status: LoopClosureStatus
     security_level: int
     reason: str | None = None
-    robot_sets: tuple[tuple[int, ...], ...] = ()
+    robot_sets: tuple[tuple[int, ...], ...] = field(default=(), metadata=wrapped("robots"))
     tx_id: str
     block_height: int | None = None
     validated_height: int | None = None
@@ -76,6 +99,8 @@ class NodeStatus(JsonDocument):
     """A node's status: its head, ledger figures and counters (``full``: and every record)."""
 
     TYPE = "status"
+    VERSION = VERSION
+    OMIT_NULLS = True
     robot: int
     t: float
     full: bool
@@ -84,14 +109,16 @@ class NodeStatus(JsonDocument):
     attack: str | None = None
     head: Head
     state_root: str
-    balances: dict[int, int] = field(default_factory=dict)
-    reputation: dict[int, int] = field(default_factory=dict)
+    balances: dict[int, int] = field(default_factory=dict, metadata=entries("robot", "balance"))
+    reputation: dict[int, int] = field(
+        default_factory=dict, metadata=entries("robot", "reputation")
+    )
     neighbours: tuple[int, ...] = ()
     mempool: int = 0
-    counters: dict[str, int] = field(default_factory=dict)
-    pose_graph: dict[int, int] = field(default_factory=dict)
+    counters: dict[str, int] = field(default_factory=dict, metadata=entries("name", "count"))
+    pose_graph: dict[int, int] = field(default_factory=dict, metadata=entries("robot", "keyframes"))
     equivocations: int = 0
-    loop_closures: tuple[LoopClosureRecord, ...] | None = field(default=None, metadata=OMIT_NONE)
+    loop_closures: tuple[LoopClosureRecord, ...] | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,11 +126,13 @@ class Estimate(JsonDocument):
     """A node's optimised map in ``mode``, anchored at robot ``anchor``'s first keyframe."""
 
     TYPE = "estimate"
+    VERSION = VERSION
+    OMIT_NULLS = True
     robot: int
     t: float
     mode: str
     anchor: int | None
-    poses: dict[int, tuple[PoseRow, ...]]
+    poses: dict[int, tuple[PoseRow, ...]] = field(metadata=entries("robot", "poses"))
     included: tuple[int, ...] = ()
     excluded: tuple[int, ...] = ()
     loop_closures: tuple[LoopClosureRow, ...] = ()
@@ -123,6 +152,8 @@ class RunInfo(JsonDocument):
     speed, its wall-clock start, and (``bftslam swarm``) the faults scheduled and injected."""
 
     TYPE = "run"
+    VERSION = VERSION
+    OMIT_NULLS = True
     swarm: str = ""
     robots: int | None = None
     byzantine: tuple[int, ...] = ()
@@ -132,4 +163,4 @@ class RunInfo(JsonDocument):
     seed: int | None = None
     speed: float | None = None
     wall_start: float | None = None
-    faults: JsonObject | None = field(default=None, metadata=OMIT_NONE)
+    faults: JsonObject | None = None

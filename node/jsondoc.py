@@ -12,17 +12,26 @@ annotation                  JSON
 ``bool``, ``int``, ``str``  the same (an ``int`` is never a ``bool``)
 ``Literal["a", "b"]``       one of the strings
 ``float``                   a finite number (an integer stays an integer)
-``T | None``                ``T`` or ``null``; a field with ``OMIT_NONE`` metadata is
-                            left out when ``None`` (and absent reads as ``None``)
-``tuple[T, ...]``           an array of ``T``; ``tuple[A, B]`` a fixed-length array
-``dict[int, T]``            an object keyed by decimal integers (``{"3": ...}``)
-``dict[str, T]``            an object
+``T | None``                ``T`` or ``null``; left out when ``None`` (and absent reads
+                            as ``None``) when the class sets ``OMIT_NULLS`` or the field
+                            has ``OMIT_NONE`` metadata
+``tuple[T, ...]``           an array of ``T``; ``tuple[A, B]`` a fixed-length array; with
+                            ``wrapped(name)`` metadata each item is ``{name: item}``
+``dict[int, T]``            an object keyed by decimal integers (``{"3": ...}``); with
+                            ``entries(k, v)`` metadata an array ``[{k: 3, v: ...}]``
+``dict[str, T]``            an object (or, with ``entries``, an array as above)
 ``JsonObject``              any JSON object, kept as it is
 a ``JsonDocument`` type     a nested object
+a ``NamedTuple`` type       an object of its fields (read back as the named tuple)
 ==========================  =====================================================
 
 Fields with a default may be absent. Unknown fields are ignored (newer producers stay readable).
-Pure: no I/O.
+
+The JSON Schema keeps to what Foxglove's JSON-schema parser reads (``FOXGLOVE_RULES``): every
+object has ``"type": "object"`` and ``properties``, every property one ``type``, and no array
+holds arrays; documents recorded to MCAP set ``OMIT_NULLS`` (a viewer's schema has no null),
+``entries`` and ``wrapped`` turn id-keyed objects and nested arrays into arrays of objects that
+message paths reach (``balances[:]{robot==3}.amount``). Pure: no I/O.
 """
 
 from __future__ import annotations
@@ -43,6 +52,17 @@ JsonObject = dict[str, Any]
 OMIT_NONE: Mapping[str, Any] = {"omit_none": True}
 """Field metadata: leave the field out of ``to_json`` when it is ``None``."""
 
+
+def entries(key: str, value: str) -> Mapping[str, Any]:
+    """Field metadata of a ``dict`` written as an array ``[{key: k, value: v}, ...]``."""
+    return {"entries": (key, value)}
+
+
+def wrapped(name: str) -> Mapping[str, Any]:
+    """Field metadata of a ``tuple`` of arrays written as ``[{name: [...]}, ...]``."""
+    return {"wrapped": name}
+
+
 MAX_DEPTH = 16
 
 
@@ -51,6 +71,8 @@ class JsonDocument:
 
     TYPE: ClassVar[str | None] = None
     VERSION: ClassVar[int] = 1
+    OMIT_NULLS: ClassVar[bool] = False
+    """Leave every ``None`` field out of the JSON (a recorded document: see the module)."""
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object of the document."""
@@ -106,6 +128,16 @@ def _is_document(tp: Any) -> bool:
     return isinstance(tp, type) and issubclass(tp, JsonDocument)
 
 
+def _is_named_tuple(tp: Any) -> bool:
+    return isinstance(tp, type) and issubclass(tp, tuple) and hasattr(tp, "_fields")
+
+
+@cache
+def _row_fields(tp: Any) -> tuple[tuple[str, Any], ...]:
+    hints = typing.get_type_hints(tp)
+    return tuple((name, hints[name]) for name in tp._fields)
+
+
 # -- encoding ---------------------------------------------------------------------------------
 
 
@@ -128,8 +160,26 @@ def _encoders_of(cls: type) -> tuple[tuple[str, Encoder | None, bool], ...]:
 def _field_encoders(cls: Any) -> tuple[tuple[str, Encoder | None, bool], ...]:
     """``(name, encoder, omit_none)`` per field of a document class, in declaration order."""
     return tuple(
-        (f.name, _encoder(tp), bool(f.metadata.get("omit_none"))) for f, tp in _fields(cls)
+        (f.name, _field_encoder(f, tp), bool(cls.OMIT_NULLS or f.metadata.get("omit_none")))
+        for f, tp in _fields(cls)
     )
+
+
+def _field_encoder(f: dataclasses.Field[Any], tp: Any) -> Encoder | None:
+    """``_encoder`` of the field's type, or the array form its ``entries``/``wrapped`` asks."""
+    tp = _optional(tp) or tp
+    if "entries" in f.metadata:
+        k_name, v_name = f.metadata["entries"]
+        _k, value_tp = typing.get_args(tp)
+        enc = _encoder(value_tp)
+        return lambda value: [
+            {k_name: k, v_name: v if enc is None or v is None else enc(v)} for k, v in value.items()
+        ]
+    if "wrapped" in f.metadata:
+        name = f.metadata["wrapped"]
+        item = _encoder(typing.get_args(tp)[0])
+        return lambda value: [{name: v if item is None else item(v)} for v in value]
+    return _encoder(tp)
 
 
 @cache
@@ -140,6 +190,12 @@ def _encoder(tp: Any) -> Encoder | None:
         return _encoder(inner)  # callers pass None through
     if _is_document(tp):
         return _encode_document
+    if _is_named_tuple(tp):
+        row = tuple((name, _encoder(t)) for name, t in _row_fields(tp))
+        return lambda value: {
+            name: v if enc is None or v is None else enc(v)
+            for (name, enc), v in zip(row, value, strict=True)
+        }
     origin = typing.get_origin(tp)
     if origin is tuple:
         args = typing.get_args(tp)
@@ -181,17 +237,59 @@ def _decode_document(cls: Any, data: Any, path: str, depth: int) -> Any:
     for f, tp in _fields(cls):
         where = f"{path}.{f.name}"
         if f.name not in data:
-            has_default = (
-                f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
-            )
-            if has_default or f.metadata.get("omit_none"):
+            if _has_default(f):
+                continue
+            if _omittable(cls, f, tp):
+                values[f.name] = None
                 continue
             raise DecodeError(f"{path}: missing field {f.name}")
-        values[f.name] = _decode(tp, data[f.name], where, depth + 1)
+        values[f.name] = _decode_field(f, tp, data[f.name], where, depth + 1)
     try:
         return cls(**values)
     except (TypeError, ValueError) as exc:
         raise DecodeError(f"{path}: {exc}") from None
+
+
+def _has_default(f: dataclasses.Field[Any]) -> bool:
+    return f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+
+
+def _omittable(cls: Any, f: dataclasses.Field[Any], tp: Any) -> bool:
+    """True when the field is left out of the JSON when ``None``."""
+    return _optional(tp) is not None and bool(cls.OMIT_NULLS or f.metadata.get("omit_none"))
+
+
+def _decode_field(f: dataclasses.Field[Any], tp: Any, value: Any, path: str, depth: int) -> Any:
+    inner = _optional(tp)
+    if inner is not None and value is None:
+        return None
+    tp = inner or tp
+    if "entries" in f.metadata:
+        k_name, v_name = f.metadata["entries"]
+        key_tp, value_tp = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise DecodeError(f"{path} must be an array")
+        out: dict[Any, Any] = {}
+        for i, entry in enumerate(value):
+            if not isinstance(entry, dict) or k_name not in entry or v_name not in entry:
+                raise DecodeError(f"{path}[{i}] must be an object with {k_name} and {v_name}")
+            key = _decode(key_tp, entry[k_name], f"{path}[{i}].{k_name}", depth + 1)
+            if key in out:
+                raise DecodeError(f"{path}: {k_name} {key!r:.20} twice")
+            out[key] = _decode(value_tp, entry[v_name], f"{path}[{i}].{v_name}", depth + 1)
+        return out
+    if "wrapped" in f.metadata:
+        name = f.metadata["wrapped"]
+        (item_tp,) = typing.get_args(tp)[:1]
+        if not isinstance(value, list):
+            raise DecodeError(f"{path} must be an array")
+        items = []
+        for i, entry in enumerate(value):
+            if not isinstance(entry, dict) or name not in entry:
+                raise DecodeError(f"{path}[{i}] must be an object with {name}")
+            items.append(_decode(item_tp, entry[name], f"{path}[{i}].{name}", depth + 1))
+        return tuple(items)
+    return _decode(tp, value, path, depth)
 
 
 def _decode(tp: Any, value: Any, path: str, depth: int) -> Any:
@@ -202,6 +300,13 @@ def _decode(tp: Any, value: Any, path: str, depth: int) -> Any:
         return None if value is None else _decode(inner, value, path, depth)
     if _is_document(tp):
         return _decode_document(tp, value, path, depth)
+    if _is_named_tuple(tp):
+        if not isinstance(value, dict):
+            raise DecodeError(f"{path} must be a JSON object")
+        missing = [name for name, _ in _row_fields(tp) if name not in value]
+        if missing:
+            raise DecodeError(f"{path}: missing field {missing[0]}")
+        return tp(*(_decode(t, value[n], f"{path}.{n}", depth + 1) for n, t in _row_fields(tp)))
     if typing.get_origin(tp) is Literal:
         if value not in typing.get_args(tp) or not isinstance(value, str):
             raise DecodeError(f"{path} must be one of {', '.join(typing.get_args(tp))}")
@@ -273,11 +378,8 @@ def _document_schema(cls: Any) -> dict[str, Any]:
         props["v"] = {"type": "integer", "const": cls.VERSION}
         required += ["type", "v"]
     for f, tp in _fields(cls):
-        props[f.name] = _schema(tp)
-        optional = f.default is not dataclasses.MISSING or (
-            f.default_factory is not dataclasses.MISSING
-        )
-        if not optional and not f.metadata.get("omit_none"):
+        props[f.name] = _field_schema(cls, f, tp)
+        if not _has_default(f) and not _omittable(cls, f, tp):
             required.append(f.name)
     schema: dict[str, Any] = {"type": "object", "title": cls.TYPE or cls.__name__}
     if cls.__doc__:
@@ -287,6 +389,38 @@ def _document_schema(cls: Any) -> dict[str, Any]:
     return schema
 
 
+def _field_schema(cls: Any, f: dataclasses.Field[Any], tp: Any) -> dict[str, Any]:
+    inner = _optional(tp)
+    if inner is not None and _omittable(cls, f, tp):
+        tp, inner = inner, None  # absent, never null
+    nullable = inner is not None
+    tp = inner or tp
+    if "entries" in f.metadata:
+        k_name, v_name = f.metadata["entries"]
+        key_tp, value_tp = typing.get_args(tp)
+        item = {
+            "type": "object",
+            "properties": {k_name: schema_of(key_tp), v_name: schema_of(value_tp)},
+            "required": [k_name, v_name],
+        }
+        schema: dict[str, Any] = {"type": "array", "items": item}
+    elif "wrapped" in f.metadata:
+        (item_tp,) = typing.get_args(tp)[:1]
+        name = f.metadata["wrapped"]
+        item = {"type": "object", "properties": {name: schema_of(item_tp)}, "required": [name]}
+        schema = {"type": "array", "items": item}
+    else:
+        schema = schema_of(tp)
+    if nullable:
+        schema = {**schema, "type": [schema["type"], "null"]}
+    return schema
+
+
+def schema_of(tp: Any) -> dict[str, Any]:
+    """The JSON Schema of values of the annotation ``tp`` (the table in the module docstring)."""
+    return _schema(tp)
+
+
 def _schema(tp: Any) -> dict[str, Any]:
     inner = _optional(tp)
     if inner is not None:
@@ -294,6 +428,13 @@ def _schema(tp: Any) -> dict[str, Any]:
         return {**schema, "type": [schema["type"], "null"]}
     if _is_document(tp):
         return _document_schema(tp)
+    if _is_named_tuple(tp):
+        fields = _row_fields(tp)
+        return {
+            "type": "object",
+            "properties": {name: _schema(t) for name, t in fields},
+            "required": [name for name, _ in fields],
+        }
     if typing.get_origin(tp) is Literal:
         return {"type": "string", "enum": list(typing.get_args(tp))}
     simple = {bool: "boolean", int: "integer", float: "number", str: "string"}
@@ -304,6 +445,9 @@ def _schema(tp: Any) -> dict[str, Any]:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:
             return {"type": "array", "items": _schema(args[0])}
+        if len(set(args)) == 1:  # (x, y, theta): an array of one item type
+            n = len(args)
+            return {"type": "array", "items": _schema(args[0]), "minItems": n, "maxItems": n}
         return {
             "type": "array",
             "prefixItems": [_schema(a) for a in args],

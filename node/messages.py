@@ -150,8 +150,9 @@ class ClockTick:
 @dataclass(frozen=True, slots=True)
 class ProximityGraph:
     """Robots within radio range at time ``t``: ``edges`` are sorted unique pairs ``(i, j)``,
-    ``i < j``. ``delay_s``: the ``delay`` fault in force in a process swarm (simulated seconds
-    every node holds node-to-node messages for, ``node.ingress``); omitted from the JSON when 0.
+    ``i < j`` (JSON: ``[{"i": 0, "j": 3}, ...]``, which viewers' message paths reach).
+    ``delay_s``: the ``delay`` fault in force in a process swarm (simulated seconds every node
+    holds node-to-node messages for, ``node.ingress``); omitted from the JSON when 0.
     """
 
     TYPE: ClassVar[str] = "proximity"
@@ -161,7 +162,7 @@ class ProximityGraph:
 
     def to_json(self) -> dict[str, Any]:
         """Return the JSON object of the fields."""
-        out: dict[str, Any] = {"t": self.t, "edges": [list(e) for e in self.edges]}
+        out: dict[str, Any] = {"t": self.t, "edges": [{"i": i, "j": j} for i, j in self.edges]}
         if self.delay_s:
             out["delay_s"] = self.delay_s
         return out
@@ -180,12 +181,12 @@ class ProximityGraph:
         edges: list[tuple[int, int]] = []
         for pair in raw:
             if (
-                not isinstance(pair, list)
-                or len(pair) != 2
-                or not all(_is_int(v) and 0 <= v <= MAX_ROBOT_ID for v in pair)
+                not isinstance(pair, dict)
+                or set(pair) != {"i", "j"}
+                or not all(_is_int(v) and 0 <= v <= MAX_ROBOT_ID for v in pair.values())
             ):
-                raise DecodeError(f"edges must hold pairs of robot ids in 0..{MAX_ROBOT_ID}")
-            i, j = int(pair[0]), int(pair[1])
+                raise DecodeError(f'edges must hold {{"i", "j"}} robot ids in 0..{MAX_ROBOT_ID}')
+            i, j = int(pair["i"]), int(pair["j"])
             if i >= j:
                 raise DecodeError("edges must hold pairs (i, j) with i < j")
             edges.append((i, j))
@@ -366,7 +367,8 @@ class LoopClosureMeasurement:
 
 @dataclass(frozen=True, slots=True)
 class GroundTruth:
-    """True world pose of ``robot`` at ``t``; ``keyframe`` is set when ``t`` is a keyframe's.
+    """True world pose of ``robot`` at ``t``; ``keyframe`` is set when ``t`` is a keyframe's
+    (and left out of the JSON otherwise).
 
     For recording and evaluation only: nodes never read it.
     """
@@ -379,18 +381,18 @@ class GroundTruth:
 
     def to_json(self) -> dict[str, Any]:
         """Return the JSON object of the fields."""
-        return {
-            "t": self.t,
-            "robot": self.robot,
-            "pose": list(self.pose),
-            "keyframe": self.keyframe,
-        }
+        out: dict[str, Any] = {"t": self.t, "robot": self.robot, "pose": list(self.pose)}
+        if self.keyframe is not None:
+            out["keyframe"] = self.keyframe
+        return out
 
     @classmethod
     def from_json(cls, data: Any) -> GroundTruth:
         """Parse and validate; raise ``DecodeError``."""
-        d = _fields(data, cls.TYPE, ("t", "robot", "pose", "keyframe"))
-        keyframe = None if d["keyframe"] is None else _int(d, "keyframe", 0, MAX_KEYFRAME_ID)
+        at_keyframe = isinstance(data, dict) and "keyframe" in data
+        names = ("t", "robot", "pose", "keyframe") if at_keyframe else ("t", "robot", "pose")
+        d = _fields(data, cls.TYPE, names)
+        keyframe = _int(d, "keyframe", 0, MAX_KEYFRAME_ID) if at_keyframe else None
         return cls(_time(d), _int(d, "robot", 0, MAX_ROBOT_ID), _pose(d, "pose"), keyframe)
 
 
@@ -398,7 +400,8 @@ class GroundTruth:
 class RobotStates:
     """Ground-truth poses of all robots at ``t`` for the dashboard's live view.
 
-    ``poses``: tuple of ``(robot, x, y, theta)`` sorted by unique robot id.
+    ``poses``: tuple of ``(robot, x, y, theta)`` sorted by unique robot id (JSON:
+    ``[{"robot", "x", "y", "theta"}, ...]``).
     """
 
     TYPE: ClassVar[str] = "robot_states"
@@ -407,7 +410,10 @@ class RobotStates:
 
     def to_json(self) -> dict[str, Any]:
         """Return the JSON object of the fields."""
-        return {"t": self.t, "poses": [list(p) for p in self.poses]}
+        return {
+            "t": self.t,
+            "poses": [{"robot": r, "x": x, "y": y, "theta": th} for r, x, y, th in self.poses],
+        }
 
     @classmethod
     def from_json(cls, data: Any) -> RobotStates:
@@ -418,10 +424,10 @@ class RobotStates:
             raise DecodeError(f"poses must be a list of at most {MAX_ROBOTS_IN_STATES} entries")
         poses: list[RobotState] = []
         for entry in raw:
-            if not isinstance(entry, list) or len(entry) != 4:
-                raise DecodeError("poses must hold [robot, x, y, theta] entries")
-            robot = _int({"robot": entry[0]}, "robot", 0, MAX_ROBOT_ID)
-            x, y, theta = _pose({"pose": entry[1:]}, "pose")
+            if not isinstance(entry, dict) or set(entry) != {"robot", "x", "y", "theta"}:
+                raise DecodeError('poses must hold {"robot", "x", "y", "theta"} entries')
+            robot = _int(entry, "robot", 0, MAX_ROBOT_ID)
+            x, y, theta = _pose({"pose": [entry["x"], entry["y"], entry["theta"]]}, "pose")
             poses.append((robot, x, y, theta))
         if any(a[0] >= b[0] for a, b in pairwise(poses)):
             raise DecodeError("poses must be sorted by unique robot id")

@@ -241,6 +241,8 @@ def _check_size(data: object, limit: int, what: str) -> None:
 
 
 # -- JSON views for the recorder and the dashboard -----------------------------------------------
+# Arrays of objects rather than nested arrays or id-keyed objects, so that a viewer's message
+# paths reach every field (runfiles.recording.schemas describes them).
 
 
 def transaction_to_json(tx: Transaction) -> dict[str, Any]:
@@ -256,11 +258,16 @@ def transaction_to_json(tx: Transaction) -> dict[str, Any]:
         if tx.kind == TxKind.COMMIT_ODOMETRY:
             c = tx.odometry()
             out["odometry"] = {"first_keyframe": c.first_keyframe, "increments": len(c.entries)}
-        else:
-            out["proposal"] = decode_proposal(tx.payload).to_dict()
+            return out
+        proposal = decode_proposal(tx.payload)
     except DecodeError as exc:
         out["payload_error"] = str(exc)
         out["payload"] = tx.payload.hex()
+        return out
+    view = proposal.to_dict()
+    if proposal.covariance is not None:  # row-major, as every message writes a covariance
+        view["covariance"] = list(proposal.covariance)
+    out["proposal"] = view
     return out
 
 
@@ -298,7 +305,7 @@ def payload_to_json(topic: str, payload: bytes) -> dict[str, Any]:
             "height": a.height,
             "hash": a.head_hash.hex(),
             "total_difficulty": a.total_difficulty,
-            "pose_graph": {str(r): n for r, n in a.pose_graph},
+            "pose_graph": [{"robot": r, "keyframes": n} for r, n in a.pose_graph],
         }
     if topic == "posegraph":
         c = PoseGraphChunk.decode(payload)
@@ -307,7 +314,7 @@ def payload_to_json(topic: str, payload: bytes) -> dict[str, Any]:
             "owner": c.owner,
             "first_keyframe": c.first_keyframe,
             "count": len(c.entries),
-            "odometry": [list(o) for o, _ in c.entries],
+            "odometry": [{"dx": dx, "dy": dy, "dtheta": dth} for (dx, dy, dth), _ in c.entries],
             "signature": c.signature.hex(),
         }
     raise DecodeError(f"topic {topic!r} has no binary payload")

@@ -31,7 +31,7 @@ from bftslam.inprocess import InProcessResult, run_in_process
 from bftslam.run_config import RunConfig
 from contracts import ContractParams, Status
 from contracts.se2 import se2_between, se2_compose
-from node.documents import Estimate, RunInfo
+from node.documents import Estimate, PoseRow, RunInfo
 from node.mapping.pose_graph import LoopClosureEdge
 from node.runtime import Mode, NodeRuntime
 from runfiles.summary import RunSummary
@@ -136,7 +136,9 @@ def run_one(spec: RunSpec) -> RunOutcome:
             byzantine_validated_harmful_not_chance=harmful_not_chance,
         )
         summaries[mode] = replace(summary, loop_closures=lcs)
-        maps[mode] = document.to_json()["poses"]
+        maps[mode] = {
+            str(robot): [list(row) for row in rows] for robot, rows in document.poses.items()
+        }
     truth = {
         str(r): [[kf, *pose] for kf, pose in sorted(kfs.items())]
         for r, kfs in sorted(data.ground_truth.items())
@@ -196,7 +198,9 @@ def _dead_reckoning(observer: NodeRuntime, result: InProcessResult) -> Estimate:
     sim = result.simulation
     initial = sim.true_initial_poses
     poses = {
-        robot: tuple((kf, *se2_compose(initial[robot], pose)) for kf, pose in sorted(kfs.items()))
+        robot: tuple(
+            PoseRow(kf, *se2_compose(initial[robot], pose)) for kf, pose in sorted(kfs.items())
+        )
         for robot, kfs in sorted(sim.keyframe_odometry.items())
     }
     return Estimate(

@@ -1,18 +1,10 @@
 """The JSON documents a node publishes: ``status`` (and the ``state`` query) and ``estimate``.
 
 Inputs: the shared context (ledger, counters, clock), our neighbours and the pose graph.
-Outputs::
-
-    status_json(full)   {"type": "status", "v": 1, robot, t, full, final, mode, attack,
-                         head {height, hash, total_difficulty}, state_root, balances,
-                         reputation, neighbours, mempool, counters, pose_graph {robot: count},
-                         equivocations[, loop_closures: [record, ...] when full]}
-    estimate_json(...)  {"type": "estimate", "v": 1, robot, t, mode, anchor,
-                         poses {robot: [[kf, x, y, theta], ...]}, included, excluded,
-                         loop_closures [[sender, kf, receiver, kf, dx, dy, dtheta], ...], final}
-
-The documents are the typed ``node.documents.NodeStatus`` and ``Estimate`` (their ``to_json``
-is the shape above); ``publish_status`` puts a status on ``robot/<us>/status``.
+Outputs: ``node.documents.NodeStatus`` (head, ledger figures, counters, with ``full`` every
+contract record) and ``Estimate`` (the optimised map as ``PoseRow``s per robot and the loop
+closures it used); their JSON shape is defined there. ``publish_status`` puts a status on
+``robot/<us>/status``.
 """
 
 from __future__ import annotations
@@ -20,7 +12,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from node.documents import Estimate, Head, LoopClosureRecord, NodeStatus
+from node.documents import Estimate, Head, LoopClosureRecord, LoopClosureRow, NodeStatus, PoseRow
 from node.mapping.estimate import MapEstimate
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
 from node.runtime.config import Mode
@@ -123,13 +115,15 @@ class Documents:
             mode=mode or ctx.config.mode,
             anchor=ctx.robot,
             poses={
-                robot: tuple((kf, *pose) for kf, pose in sorted(poses.items()))
+                robot: tuple(PoseRow(kf, *pose) for kf, pose in sorted(poses.items()))
                 for robot, poses in sorted(estimate.poses.items())
             },
             included=tuple(estimate.included_robots),
             excluded=tuple(estimate.excluded_robots),
             loop_closures=tuple(
-                (e.sender, e.sender_keyframe, e.receiver, e.receiver_keyframe, *e.transform)
+                LoopClosureRow(
+                    e.sender, e.sender_keyframe, e.receiver, e.receiver_keyframe, *e.transform
+                )
                 for e in used
             ),
             final=final,

@@ -13,8 +13,13 @@ from mcap.reader import NonSeekingReader, make_reader
 log = logging.getLogger(__name__)
 
 
-def read_run(path: str | Path) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """Yield ``(topic, log_time_ns, message)`` of a recording in log-time order.
+DERIVED_SCHEMA_PREFIX = "foxglove."
+"""Channels whose schema is one of Foxglove's were derived by the recorder (for a viewer)."""
+
+
+def read_run(path: str | Path, derived: bool = False) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """Yield ``(topic, log_time_ns, message)`` of a recording in log-time order: the swarm's
+    messages, and with ``derived`` also the channels derived for Foxglove.
 
     A file without its summary (recorder killed) is read sequentially up to the last complete
     chunk. Messages whose data is not a JSON object are yielded as ``{"undecodable": ...}``.
@@ -32,20 +37,26 @@ def read_run(path: str | Path) -> Iterator[tuple[str, int, dict[str, Any]]]:
             summary = None
         if summary is not None:
             records = reader.iter_messages(log_time_order=True)
-            for _schema, channel, message in records:
-                yield channel.topic, message.log_time, _decode_stored(message.data)
+            for schema, channel, message in records:
+                if derived or not _is_derived(schema):
+                    yield channel.topic, message.log_time, _decode_stored(message.data)
             return
         stream.seek(0)
-        yield from _read_unfinished(stream)
+        yield from _read_unfinished(stream, derived)
 
 
-def _read_unfinished(stream: IO[bytes]) -> Iterator[tuple[str, int, dict[str, Any]]]:
+def _is_derived(schema: Any) -> bool:
+    return schema is not None and schema.name.startswith(DERIVED_SCHEMA_PREFIX)
+
+
+def _read_unfinished(stream: IO[bytes], derived: bool) -> Iterator[tuple[str, int, dict[str, Any]]]:
     out: list[tuple[str, int, dict[str, Any]]] = []
     try:
-        for _schema, channel, message in NonSeekingReader(stream).iter_messages(
+        for schema, channel, message in NonSeekingReader(stream).iter_messages(
             log_time_order=False
         ):
-            out.append((channel.topic, message.log_time, _decode_stored(message.data)))
+            if derived or not _is_derived(schema):
+                out.append((channel.topic, message.log_time, _decode_stored(message.data)))
     except Exception as exc:
         log.warning("recording ends early (%s); read %d messages", type(exc).__name__, len(out))
     out.sort(key=lambda item: item[1])

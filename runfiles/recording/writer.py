@@ -2,9 +2,15 @@
 
 File layout: one MCAP channel per Zenoh key (topic = the key, e.g.
 ``bftslam/lab/robot/3/sensor``), ``message_encoding = "json"``; each channel's schema is the
-JSON Schema of its topic kind (``runfiles.recording.schemas``). ``log_time`` is the wall-clock
-receive time (ns since the Unix epoch), ``publish_time`` the message's simulated time ``t`` in ns
-when it has one, else ``log_time``.
+JSON Schema of its topic kind (``runfiles.recording.schemas``). ``write_derived`` adds the
+channels derived for Foxglove (``runfiles.recording.foxglove``: ``foxglove.PosesInFrame`` and
+``foxglove.SceneUpdate`` schemas, under ``bftslam/<swarm>/foxglove/``).
+
+Times: ``log_time`` is the wall-clock receive time (ns since the Unix epoch: the order messages
+arrived in, which readers sort by), ``publish_time`` the message's simulated time ``t`` in ns
+when it has one, else ``log_time``. A viewer that plays a recording by simulated time orders by
+``publish_time`` (Foxglove: its timestamp setting), the derived channels also carry it in their
+``timestamp`` fields.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from typing import IO, Any
 
 from mcap.writer import Writer
 
+from runfiles.recording.foxglove import SCHEMAS as FOXGLOVE_SCHEMAS
 from runfiles.recording.schemas import MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING, topic_schema
 
 
@@ -46,7 +53,10 @@ class RunWriter:
         self._channels: dict[str, int] = {}
         self._sequence = 0
         self.messages = 0
+        """Messages of the swarm written (``derived``: messages of the derived channels)."""
         self.bytes = 0
+        self.derived = 0
+        self._derived_channels: set[str] = set()
         self._closed = False
 
     def __enter__(self) -> RunWriter:
@@ -62,21 +72,40 @@ class RunWriter:
 
     @property
     def channels(self) -> int:
-        """Number of channels (distinct keys) written so far."""
-        return len(self._channels)
+        """Number of channels (distinct keys) of the swarm written so far."""
+        return len(self._channels) - len(self._derived_channels)
 
-    def _channel(self, topic: str) -> int:
+    def _channel(self, topic: str, schema_name: str | None = None) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            kind = topic.rsplit("/", 1)[-1]
-            schema = self._schemas.get(kind)
+            if schema_name is None:
+                kind = topic.rsplit("/", 1)[-1]
+                name, body = f"bftslam.{kind}", topic_schema(kind)
+            else:
+                name, body = schema_name, FOXGLOVE_SCHEMAS[schema_name]
+            schema = self._schemas.get(name)
             if schema is None:
-                data = json.dumps(topic_schema(kind), separators=(",", ":")).encode()
-                schema = self._writer.register_schema(f"bftslam.{kind}", SCHEMA_ENCODING, data)
-                self._schemas[kind] = schema
+                data = json.dumps(body, separators=(",", ":")).encode()
+                schema = self._writer.register_schema(name, SCHEMA_ENCODING, data)
+                self._schemas[name] = schema
             channel = self._writer.register_channel(topic, MESSAGE_ENCODING, schema)
             self._channels[topic] = channel
         return channel
+
+    def write_derived(
+        self,
+        topic: str,
+        schema_name: str,
+        message: Mapping[str, Any],
+        log_time_ns: int,
+        publish_time_ns: int,
+    ) -> int:
+        """Append a derived ``message`` (schema ``schema_name``, e.g. ``foxglove.SceneUpdate``)."""
+        data = self._encode(message)
+        channel = self._channel(topic, schema_name)
+        self._derived_channels.add(topic)
+        self.derived += 1
+        return self._add(channel, data, log_time_ns, publish_time_ns, derived=True)
 
     def write(
         self,
@@ -90,22 +119,36 @@ class RunWriter:
         ``publish_time_ns`` defaults to ``sim_time_ns(message)``, else ``log_time_ns``. Raises
         ``ValueError`` when ``message`` is not JSON-serialisable (e.g. NaN), before writing.
         """
-        if self._closed:
-            raise ValueError(f"{self.path}: run writer is closed")
-        data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        data = self._encode(message)
         if publish_time_ns is None:
             publish_time_ns = sim_time_ns(message)
-        channel = self._channel(topic)
+        publish = log_time_ns if publish_time_ns is None else publish_time_ns
+        return self._add(self._channel(topic), data, log_time_ns, publish)
+
+    def _encode(self, message: Mapping[str, Any]) -> bytes:
+        if self._closed:
+            raise ValueError(f"{self.path}: run writer is closed")
+        return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+
+    def _add(
+        self,
+        channel: int,
+        data: bytes,
+        log_time_ns: int,
+        publish_time_ns: int,
+        derived: bool = False,
+    ) -> int:
         self._sequence += 1
         self._writer.add_message(
             channel_id=channel,
             log_time=log_time_ns,
             data=data,
-            publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+            publish_time=publish_time_ns,
             sequence=self._sequence & 0xFFFFFFFF,
         )
-        self.messages += 1
-        self.bytes += len(data)
+        if not derived:
+            self.messages += 1
+            self.bytes += len(data)
         return len(data)
 
     def close(self) -> None:

@@ -27,7 +27,7 @@ def model(run):
     result, messages = run
     keys = Keys(result.genesis.swarm)
     model = ReadModel(result.genesis.swarm)
-    meta = {"type": "run", "v": 1, "robots": 8, "byzantine": list(BYZANTINE), "attack": "x"}
+    meta = {"type": "run", "v": 2, "robots": 8, "byzantine": list(BYZANTINE), "attack": "x"}
     model.ingest(keys.swarm_topic("run"), json.dumps(meta).encode(), wall=0.0)
     for key, payload, t in messages:
         model.ingest(key, payload, wall=1000.0 + t)

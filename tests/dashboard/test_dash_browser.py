@@ -156,7 +156,7 @@ def recording(dense_run, tmp_path_factory):
     path = tmp_path_factory.mktemp("recording") / "run.mcap"
     keys = Keys(result.genesis.swarm)
     with RunWriter(path) as writer:
-        meta = {"type": "run", "v": 1, "robots": 8, "byzantine": [6, 7], "attack": "constant:9"}
+        meta = {"type": "run", "v": 2, "robots": 8, "byzantine": [6, 7], "attack": "constant:9"}
         writer.write(keys.swarm_topic("run"), meta, 10**9)
         for i, (key, payload, _t) in enumerate(messages, start=1):
             writer.write(key, decode_payload(keys.parse(key)[1], payload), 10**9 + i)

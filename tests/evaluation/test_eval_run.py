@@ -14,6 +14,7 @@ from bftslam import cli
 from bftslam.evaluation.run import RunDataError, evaluate, load_run
 from contracts.se2 import Pose2, se2_between, se2_compose, se2_inverse, wrap_angle
 from node import messages
+from node.documents import LoopClosureRow
 from runfiles.export import read_g2o, read_tum
 from runfiles.recording import RunWriter, read_run
 
@@ -26,6 +27,7 @@ NOISE = 0.01
 BYZ_OFFSET = 0.5
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 ODO_COV = (1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4)
+LC_FIELDS = LoopClosureRow._fields
 LC_COV = (0.01, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.001)
 
 
@@ -48,19 +50,19 @@ def lc_entry(sender: int, skf: int, receiver: int, rkf: int, **kw: Any) -> dict[
         "transform": [0.0, 2.0, 0.0],
         "status": "validated",
         "security_level": 1,
-        "reason": None,
         "robot_sets": [[0, 1, 5]],
         "tx_id": "ab" * 32,
         "block_height": 3,
-        "validated_t": None,
     }
-    return base | kw
+    entry = base | kw
+    entry["robot_sets"] = [{"robots": s} for s in entry["robot_sets"]]
+    return entry
 
 
 def status(robot: int, full: bool, counters: dict[str, int]) -> dict[str, Any]:
     body: dict[str, Any] = {
         "type": "status",
-        "v": 1,
+        "v": 2,
         "robot": robot,
         "t": 20.0,
         "full": full,
@@ -68,10 +70,10 @@ def status(robot: int, full: bool, counters: dict[str, int]) -> dict[str, Any]:
         "attack": "constant",
         "head": {"height": 7, "hash": "cd" * 32, "total_difficulty": 14},
         "state_root": "ef" * 32,
-        "balances": {"0": 302, "1": 290},
-        "reputation": {"0": 3, "1": 0},
+        "balances": [{"robot": 0, "balance": 302}, {"robot": 1, "balance": 290}],
+        "reputation": [{"robot": 0, "reputation": 3}, {"robot": 1, "reputation": 0}],
         "neighbours": [1 - robot],
-        "counters": counters,
+        "counters": [{"name": k, "count": v} for k, v in counters.items()],
     }
     if full:
         body["loop_closures"] = [
@@ -90,7 +92,7 @@ def write_recording(path: Path, *, estimate: bool = True, seed: int = 0) -> None
             f"{P}/run",
             {
                 "type": "run",
-                "v": 1,
+                "v": 2,
                 "swarm": SWARM,
                 "robots": 2,
                 "byzantine": [1],
@@ -140,20 +142,20 @@ def write_recording(path: Path, *, estimate: bool = True, seed: int = 0) -> None
         if estimate:
             # estimate pose = ALIGN^-1 * world pose (+ noise; Byzantine robot 1 shifted)
             inv = se2_inverse(ALIGN)
-            poses: dict[str, list[list[float]]] = {}
+            poses: list[dict[str, Any]] = []
             for robot in (0, 1):
                 rows = []
                 for kf in range(IN_MAP):
                     x, y, th = se2_compose(inv, true_pose(robot, kf))
                     dx, dy = rng.normal(0.0, NOISE, 2)
                     shift = BYZ_OFFSET if robot == 1 else 0.0
-                    rows.append([kf, x + dx + shift, y + dy, th])
-                poses[str(robot)] = rows
+                    rows.append({"keyframe": kf, "x": x + dx + shift, "y": y + dy, "theta": th})
+                poses.append({"robot": robot, "poses": rows})
             w.write(
                 f"{P}/robot/0/estimate",
                 {
                     "type": "estimate",
-                    "v": 1,
+                    "v": 2,
                     "robot": 0,
                     "t": 19.0,
                     "mode": "secured",
@@ -161,7 +163,10 @@ def write_recording(path: Path, *, estimate: bool = True, seed: int = 0) -> None
                     "poses": poses,
                     "included": [0, 1],
                     "excluded": [],
-                    "loop_closures": [[0, 5, 1, 5, 0.0, 2.0, 0.0], [0, 10, 1, 10, 0.0, 2.0, 0.0]],
+                    "loop_closures": [
+                        dict(zip(LC_FIELDS, [0, 5, 1, 5, 0.0, 2.0, 0.0], strict=True)),
+                        dict(zip(LC_FIELDS, [0, 10, 1, 10, 0.0, 2.0, 0.0], strict=True)),
+                    ],
                     "final": True,
                 },
                 ns(19.0),

@@ -15,6 +15,7 @@ from bftslam.experiment.runner import run_suite, write_run
 from bftslam.experiment.single import run_config, run_one
 from bftslam.experiment.suite import RunSpec, SuiteError, load_suite, suite_names
 from bftslam.inprocess import run_in_process
+from node.documents import Estimate
 from simulator.scenario import default_scenario
 
 # Everyone in radio range: loop closures are validated within a few simulated minutes.
@@ -63,7 +64,8 @@ def test_modes_scored_at_the_end_equal_a_node_started_in_that_mode():
     published = direct.nodes[0].latest_estimate_json
     shared = run_one(honest).maps["unsecured"]
     assert published is not None and published["mode"] == "unsecured"
-    assert published["poses"] == shared
+    estimate = Estimate.from_json(published)
+    assert {str(r): [list(row) for row in rows] for r, rows in estimate.poses.items()} == shared
 
 
 def test_the_summary_scores_every_mode_and_secured_keeps_byzantines_out(outcome):

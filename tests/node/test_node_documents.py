@@ -66,13 +66,32 @@ def test_a_document_survives_its_json_and_matches_its_schema(doc):
     jsonschema.validate(json.loads(text), type(doc).json_schema())
 
 
-def test_the_status_shape_is_the_published_one():
+def test_the_status_shape_has_paths_a_viewer_reaches():
     data = status(False).to_json()
     assert list(data)[:4] == ["type", "v", "robot", "t"]
-    assert data["balances"] == {"0": 302, "1": 290}
+    assert data["v"] == 2
+    assert data["balances"] == [{"robot": 0, "balance": 302}, {"robot": 1, "balance": 290}]
+    assert data["counters"] == [{"name": "bad_signature", "count": 2}]
     assert data["head"] == {"height": 7, "hash": "cd" * 32, "total_difficulty": 14}
     assert "loop_closures" not in data  # only a full status lists the records
-    assert data["attack"] is None
+    assert "attack" not in data  # null fields are left out
+    record = status(True).to_json()["loop_closures"][0]
+    assert record["robot_sets"] == [{"robots": [0, 1, 2]}]
+    assert "reason" not in record
+
+
+def test_the_estimate_poses_are_arrays_of_objects():
+    data = ESTIMATE.to_json()
+    assert data["poses"][0] == {
+        "robot": 0,
+        "poses": [
+            {"keyframe": 0, "x": 0.0, "y": 0.0, "theta": 0.0},
+            {"keyframe": 1, "x": 0.5, "y": 0.0, "theta": 0.1},
+        ],
+    }
+    assert data["loop_closures"][0]["dtheta"] == -0.4
+    kf, x, _y, _theta = Estimate.from_json(data).poses[0][1]  # rows are named tuples
+    assert (kf, x) == (1, 0.5)
 
 
 @pytest.mark.parametrize(
@@ -80,7 +99,8 @@ def test_the_status_shape_is_the_published_one():
     [
         ({"type": "estimate"}, "type must be 'status'"),
         ({"head": {"height": -1, "hash": "00", "total_difficulty": 0}}, "must be >= 0"),
-        ({"balances": {"x": 1}}, "must be a decimal integer"),
+        ({"balances": [{"robot": "x", "balance": 1}]}, "must be an integer"),
+        ({"balances": [{"robot": 1, "balance": 1}, {"robot": 1, "balance": 2}]}, "robot 1 twice"),
         ({"t": float("inf")}, "must be finite"),
         ({"full": 1}, "must be true or false"),
         ({"robot": True}, "must be an integer"),
@@ -98,7 +118,7 @@ def test_a_bad_loop_closure_status_is_refused():
     data["loop_closures"][0]["status"] = "maybe"
     with pytest.raises(DecodeError, match="must be one of pending, validated, refused"):
         NodeStatus.from_json(data)
-    assert NodeStatus.json_schema()["properties"]["loop_closures"]["type"] == ["array", "null"]
+    assert NodeStatus.json_schema()["properties"]["loop_closures"]["type"] == "array"
 
 
 def test_unknown_fields_are_ignored_and_missing_ones_named():

@@ -137,10 +137,33 @@ def _bytes(obj: Any) -> bytes:
         (_bytes({"type": "clock", "v": 1, "t": 0.0, "speed": 0}), "speed must be > 0"),
         (_bytes({"type": "clock", "v": 1, "t": "0", "speed": 1}), "t must be a number"),
         (_bytes({"type": "clock", "v": 1, "t": 1e400, "speed": 1}), "non-finite"),
-        (_bytes({"type": "proximity", "v": 1, "t": 0.0, "edges": [[2, 1]]}), "i < j"),
-        (_bytes({"type": "proximity", "v": 1, "t": 0.0, "edges": [[0, 2], [0, 1]]}), "sorted"),
-        (_bytes({"type": "proximity", "v": 1, "t": 0.0, "edges": [[0, 1], [0, 1]]}), "unique"),
-        (_bytes({"type": "proximity", "v": 1, "t": 0.0, "edges": [[0, True]]}), "robot ids"),
+        (_bytes({"type": "proximity", "v": 1, "t": 0.0, "edges": [{"i": 2, "j": 1}]}), "i < j"),
+        (
+            _bytes(
+                {
+                    "type": "proximity",
+                    "v": 1,
+                    "t": 0.0,
+                    "edges": [{"i": 0, "j": 2}, {"i": 0, "j": 1}],
+                }
+            ),
+            "sorted",
+        ),
+        (
+            _bytes(
+                {
+                    "type": "proximity",
+                    "v": 1,
+                    "t": 0.0,
+                    "edges": [{"i": 0, "j": 1}, {"i": 0, "j": 1}],
+                }
+            ),
+            "unique",
+        ),
+        (
+            _bytes({"type": "proximity", "v": 1, "t": 0.0, "edges": [{"i": 0, "j": True}]}),
+            "robot ids",
+        ),
         (_bytes({**_keyframe_json(), "robot": -1}), "robot must be an integer"),
         (_bytes({**_keyframe_json(), "keyframe": 2**32}), "keyframe must be an integer"),
         (_bytes({**_keyframe_json(), "pose": [0, 0]}), "pose must be a list of 3"),
@@ -167,11 +190,21 @@ def _bytes(obj: Any) -> bytes:
             "scene must be a string",
         ),
         (
-            _bytes({"type": "ground_truth", "v": 1, "t": 0, "robot": 0, "pose": [0, 0, 0]}),
+            _bytes({"type": "ground_truth", "v": 1, "t": 0, "robot": 0}),
             "missing field",
         ),
         (
-            _bytes({"type": "robot_states", "v": 1, "t": 0, "poses": [[1, 0, 0, 0], [0, 0, 0, 0]]}),
+            _bytes(
+                {
+                    "type": "robot_states",
+                    "v": 1,
+                    "t": 0,
+                    "poses": [
+                        {"robot": 1, "x": 0, "y": 0, "theta": 0},
+                        {"robot": 0, "x": 0, "y": 0, "theta": 0},
+                    ],
+                }
+            ),
             "sorted",
         ),
     ],
