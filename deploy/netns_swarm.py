@@ -273,7 +273,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     except RunDataError as exc:
         raise RunFailure(f"evaluation failed: {exc}") from exc
     say(headline(summary))
-    return summary
+    return summary.to_json()
 
 
 def simulate(
