@@ -357,7 +357,8 @@ def bench_live_flood(
         "wall_s": round(wall, 1),
         "honest_rss": growth,
         "summary": {k: v for k, v in summary.items() if not isinstance(v, (list, dict))},
-        "summary_keys": sorted(summary),
+        "chain": summary.get("chain"),
+        "loop_closures": summary.get("loop_closures"),
     }
 
 

@@ -26,6 +26,7 @@ import logging
 import math
 import queue
 import threading
+from collections import deque
 from dataclasses import dataclass
 from functools import partial
 from typing import Any
@@ -41,10 +42,70 @@ from node.transport.zenoh_adapter import TransportError, ZenohTransport
 log = logging.getLogger("bftslam.node")
 
 INBOX_SIZE = 100_000
+INBOX_FAST_BYTES_PER_SOURCE = 1 << 20
+"""A source with more than this queued waits in the inbox's slow lane (``Inbox``)."""
 INBOX_BYTES_PER_SOURCE = 16 << 20
 """Payload bytes queued at most per source: each publishing robot, the swarm topics, replies and
 queries. A flood from one key (100,000 chunks of 18.5 KB were 1.8 GB) fills only its own share
 and is dropped beyond it (``inbox_dropped``, ``inbox_dropped_bytes``); others still get in."""
+
+
+class Inbox:
+    """The runtime loop's inbox: bounded in items and, per source, in payload bytes, in two
+    FIFO lanes. A source's items go to the fast lane while it has at most ``fast_bytes``
+    queued, else (and while any of its items wait there) to the slow lane, which is served only
+    when the fast lane is empty: a flooding source waits behind everyone else, each source's own
+    order is kept, and the others' arrival order is untouched."""
+
+    def __init__(self, max_items: int, max_bytes: int, fast_bytes: int) -> None:
+        self.max_items, self.max_bytes, self.fast_bytes = max_items, max_bytes, fast_bytes
+        self._fast: deque[tuple[object, int, tuple[Any, ...]]] = deque()
+        self._slow: deque[tuple[object, int, tuple[Any, ...]]] = deque()
+        self._in_slow: dict[object, int] = {}
+        self.queued_bytes: dict[object, int] = {}
+        self._items = 0
+        self._cv = threading.Condition()
+
+    def offer(self, source: object, size: int, item: tuple[Any, ...]) -> bool:
+        """Queue ``item``; False (nothing queued) when the inbox or ``source``'s share is full."""
+        with self._cv:
+            held = self.queued_bytes.get(source, 0)
+            if self._items >= self.max_items or held + size > self.max_bytes:
+                return False
+            self.queued_bytes[source] = held + size
+            self._items += 1
+            if held > self.fast_bytes or source in self._in_slow:
+                self._slow.append((source, size, item))
+                self._in_slow[source] = self._in_slow.get(source, 0) + 1
+            else:
+                self._fast.append((source, size, item))
+            self._cv.notify()
+            return True
+
+    def take(self, timeout: float) -> tuple[Any, ...]:
+        """The next item, fast lane first (``queue.Empty`` after ``timeout``)."""
+        with self._cv:
+            if not self._items:
+                self._cv.wait(timeout)
+            if not self._items:
+                raise queue.Empty
+            if self._fast:
+                source, size, item = self._fast.popleft()
+            else:
+                source, size, item = self._slow.popleft()
+                left = self._in_slow[source] - 1
+                if left:
+                    self._in_slow[source] = left
+                else:
+                    del self._in_slow[source]
+            self.queued_bytes[source] -= size
+            self._items -= 1
+            return item
+
+    def qsize(self) -> int:
+        """Items queued."""
+        with self._cv:
+            return self._items
 
 
 @dataclass
@@ -62,11 +123,7 @@ class NodeService:
     def __init__(self, runtime: NodeRuntime, transport: ZenohTransport) -> None:
         self.runtime = runtime
         self.transport = transport
-        self.inbox: queue.Queue[tuple[object, int, tuple[Any, ...]]] = queue.Queue(
-            maxsize=INBOX_SIZE
-        )
-        self.queued_bytes: dict[object, int] = {}
-        """Source -> payload bytes in the inbox (``INBOX_BYTES_PER_SOURCE``)."""
+        self.inbox = Inbox(INBOX_SIZE, INBOX_BYTES_PER_SOURCE, INBOX_FAST_BYTES_PER_SOURCE)
         self.stats = ServiceStats()
         self._lock = threading.Lock()
         self.neighbours = NeighbourSubscriptions(
@@ -108,20 +165,15 @@ class NodeService:
 
     def _offer(self, item: tuple[Any, ...]) -> None:
         source, size = self._footprint(item)
-        with self._lock:
-            held = self.queued_bytes.get(source, 0)
-            if held + size > INBOX_BYTES_PER_SOURCE:
-                self.stats.inbox_dropped += 1
-                self.stats.inbox_dropped_bytes += size
-                return
-            self.queued_bytes[source] = held + size
-        try:
-            self.inbox.put_nowait((source, size, item))
-        except queue.Full:
+        if not self.inbox.offer(source, size, item):
             with self._lock:
                 self.stats.inbox_dropped += 1
                 self.stats.inbox_dropped_bytes += size
-                self.queued_bytes[source] -= size
+
+    @property
+    def queued_bytes(self) -> dict[object, int]:
+        """Source -> payload bytes in the inbox."""
+        return self.inbox.queued_bytes
 
     def _footprint(self, item: tuple[Any, ...]) -> tuple[object, int]:
         """``(source, payload bytes)`` of an inbox item: a sample's publishing robot (``None``
@@ -130,18 +182,15 @@ class NodeService:
         if kind in ("sample", "peer"):
             parsed = self.runtime.keys.parse(item[1])
             return (parsed[0] if parsed is not None else None), len(item[2])
-        if kind == "reply":
-            return "reply", len(item[2])
+        if kind in ("reply", "done"):  # one source: a reply stream's end follows its replies
+            return "reply", len(item[2]) if kind == "reply" else 0
         if kind == "query":
             return "query", len(getattr(item[1], "payload", b"") or b"")
         return kind, 0
 
     def _take(self, timeout: float) -> tuple[Any, ...]:
         """The next inbox item (``queue.Empty`` after ``timeout``)."""
-        source, size, item = self.inbox.get(timeout=timeout)
-        with self._lock:
-            self.queued_bytes[source] -= size
-        return item
+        return self.inbox.take(timeout)
 
     def start(self) -> None:
         """Declare subscriptions and queryables (callbacks only enqueue)."""

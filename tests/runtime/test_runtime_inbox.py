@@ -36,3 +36,22 @@ def test_one_source_fills_only_its_share() -> None:
     for _ in range(queued + 2):
         svc._take(0.0)
     assert all(v == 0 for v in svc.queued_bytes.values())
+
+
+def test_a_flooding_source_waits_behind_the_others() -> None:
+    """Under a flood the honest nodes' clock ticks and blocks queued behind it: a live
+    ``flood:8`` swarm grew its chain to 10-14 blocks in 600 s against 118 without it."""
+    config = NodeConfig(robot=0, pgo_interval_s=1e9, pgo_on_finish=False)
+    runtime = NodeRuntime(config, GENESIS, crypto.dev_key(0), None, optimiser=optimise)
+    svc = NodeService(runtime, NoTransport())  # type: ignore[arg-type]
+    flood_key, honest_key = runtime.keys.robot(3, "block"), runtime.keys.robot(1, "block")
+    clock = runtime.keys.swarm_topic("clock")
+    for i in range(200):  # 3.7 MB from robot 3, beyond its fast share
+        svc._on_peer_sample(flood_key, i.to_bytes(2, "big") + bytes(18_500))
+    svc._on_sample(clock, b"tick")
+    svc._on_peer_sample(honest_key, b"block")
+    order = [svc._take(0.0) for _ in range(202)]
+    fast = service.INBOX_FAST_BYTES_PER_SOURCE // 18_502 + 1
+    assert [item[1] for item in order[fast : fast + 2]] == [clock, honest_key]
+    flood = [int.from_bytes(item[2][:2], "big") for item in order if item[1] == flood_key]
+    assert flood == list(range(200))  # each source's own order is kept
