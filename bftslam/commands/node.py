@@ -16,7 +16,7 @@ from node.attacks import AttackError, Collude
 from node.crypto import load_key_file
 from node.errors import GenesisError, KeyFileError, NodeError, StoreError
 from node.genesis import load_genesis
-from node.mapping.pgo import optimise
+from node.mapping.lazy import optimise
 from node.runtime import NodeRuntime
 from node.service import NodeService
 from node.store import BlockStore

@@ -172,6 +172,18 @@ def test_importing_the_node_runtime_loads_no_gtsam_sqlite_nor_zenoh():
     assert not heavy(loaded), f"import node.runtime loads {sorted(heavy(loaded))}"
 
 
+def test_a_node_process_loads_gtsam_only_when_it_first_optimises():
+    loaded = loaded_after("import bftslam.commands.node")
+    assert "node.service" in loaded and "gtsam" not in heavy(loaded)
+    first_solve = (
+        "import bftslam.commands.node as c; from node.mapping.pose_graph import PoseGraph; "
+        "g = PoseGraph(); g.add_robot(0); "
+        "g.add_keyframe(0, 1, (1.0, 0.0, 0.0), (0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.001)); "
+        "assert c.optimise(g, [], anchor_robot=0, robust='none').poses[0][1] == (1.0, 0.0, 0.0)"
+    )
+    assert "gtsam" in heavy(loaded_after(first_solve))
+
+
 def test_the_import_check_sees_what_the_edges_load():
     """The check above can fail: the store and the optimiser do load SQLite and GTSAM."""
     loaded = loaded_after("import node.store, node.mapping.pgo")
