@@ -41,6 +41,7 @@ from node.documents import NodeStatus, RunInfo
 from node.errors import NodeError
 from node.genesis import save_genesis
 from node.keys import Keys
+from node.messages import ClockTick, decode_message
 from node.runtime.config import ROBUST_MODES
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 from simulator.errors import ScenarioError
@@ -254,9 +255,11 @@ class SwarmWatcher:
 
     def _on_clock(self, key: str, payload: bytes) -> None:
         try:
-            self.sim_t = float(json.loads(payload)["t"])
-        except (ValueError, KeyError, TypeError):
+            tick = decode_message(payload)
+        except NodeError:
             return
+        if isinstance(tick, ClockTick):
+            self.sim_t = tick.t
 
     def _on_status(self, key: str, payload: bytes) -> None:
         parsed = self.keys.parse(key)

@@ -22,7 +22,6 @@ its signature covers: only its signer is checked against the genesis. Pure: no I
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -37,6 +36,7 @@ from node.errors import DecodeError, InvalidBlock
 from node.genesis import Genesis
 from node.ledger import genesis_block
 from node.messages import (
+    ClockTick,
     GroundTruth,
     KeyframeMsg,
     LoopClosureMeasurement,
@@ -154,10 +154,10 @@ def _message(payload: bytes | None, record: dict[str, Any] | None) -> Any:
 
 def _swarm_topic(topic: str, payload: bytes | None, record: dict[str, Any] | None) -> Any:
     if topic == "clock":
-        t = _doc(payload, record).get("t")
-        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+        msg = _message(payload, record)
+        if not isinstance(msg, ClockTick):
             raise Drop("bad_clock")
-        return float(t)
+        return float(msg.t)
     if topic == "proximity":
         msg = _message(payload, record)
         if not isinstance(msg, ProximityGraph):

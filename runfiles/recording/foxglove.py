@@ -21,8 +21,13 @@ scenes.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
+
+from node.documents import Estimate
+from node.errors import DecodeError
+from node.messages import GroundTruth, RobotStates, SceneObservation, decode_message
 
 MAX_KEYFRAMES = 200_000
 MAX_SCENES = 4096
@@ -162,10 +167,6 @@ def _color(robot: int, alpha: float = 1.0) -> dict[str, float]:
     return {"r": r, "g": g, "b": b, "a": alpha}
 
 
-def _number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
 class FoxgloveDeriver:
     """Derives the Foxglove channels of a recording, message by message (module docstring)."""
 
@@ -176,48 +177,50 @@ class FoxgloveDeriver:
         self._scenes: set[str] = set()
 
     def derive(self, key: str, record: dict[str, Any]) -> list[Derived]:
-        """The derived messages of ``record`` recorded on ``key`` (none for most)."""
+        """The derived messages of ``record`` recorded on ``key`` (none for most). The record is
+        read with its one parser (``node.documents``, ``node.messages``); one that does not
+        parse derives nothing."""
         if not key.startswith(self.prefix + "/") or "undecodable" in record:
             return []
         rest = key[len(self.prefix) + 1 :].split("/")
-        kind = record.get("type")
         try:
-            if rest == ["groundtruth"] and kind == "robot_states":
-                return [self._robots(record)]
-            if rest == ["groundtruth"] and kind == "ground_truth":
-                self._ground_truth(record)
-            elif len(rest) == 3 and rest[0] == "robot" and rest[2] == "estimate":
-                return self._estimate(int(rest[1]), record)
-            elif len(rest) == 3 and rest[2] == "sensor" and kind == "scene":
-                return self._scene(record)
-        except (KeyError, TypeError, ValueError):  # a record that is not what its type says
+            if len(rest) == 3 and rest[0] == "robot" and rest[2] == "estimate":
+                return self._estimate(int(rest[1]), Estimate.from_json(record))
+            if rest == ["groundtruth"] or (len(rest) == 3 and rest[2] == "sensor"):
+                msg = decode_message(json.dumps(record).encode(), max_size=1 << 22)
+            else:
+                return []
+        except (DecodeError, ValueError):
             return []
+        if isinstance(msg, RobotStates):
+            return [self._robots(msg)]
+        if isinstance(msg, GroundTruth):
+            self._ground_truth(msg)
+        elif isinstance(msg, SceneObservation):
+            return self._scene(msg)
         return []
 
     def _topic(self, *parts: object) -> str:
         return "/".join((self.prefix, "foxglove", *map(str, parts)))
 
-    def _robots(self, record: dict[str, Any]) -> Derived:
-        t = float(record["t"])
+    def _robots(self, states: RobotStates) -> Derived:
         entities = []
-        for p in record["poses"]:
-            robot = int(p["robot"])
-            pose = _pose(float(p["x"]), float(p["y"]), float(p["theta"]), 0.15)
+        for robot, x, y, theta in states.poses:
             entities.append(
                 {
-                    "timestamp": _time(t),
+                    "timestamp": _time(states.t),
                     "frame_id": "world",
                     "id": f"robot {robot}",
                     "spheres": [
                         {
-                            "pose": pose,
+                            "pose": _pose(x, y, theta, 0.15),
                             "size": {"x": 0.3, "y": 0.3, "z": 0.3},
                             "color": _color(robot),
                         }
                     ],
                     "texts": [
                         {
-                            "pose": _pose(float(p["x"]), float(p["y"]), 0.0, 0.5),
+                            "pose": _pose(x, y, 0.0, 0.5),
                             "billboard": True,
                             "font_size": 14.0,
                             "scale_invariant": True,
@@ -229,22 +232,19 @@ class FoxgloveDeriver:
             )
         return (self._topic("robots"), "foxglove.SceneUpdate", {"entities": entities})
 
-    def _ground_truth(self, record: dict[str, Any]) -> None:
-        kf = record.get("keyframe")
-        if isinstance(kf, int) and len(self._truth) < MAX_KEYFRAMES:
-            x, y, theta = (float(v) for v in record["pose"])
-            self._truth[(int(record["robot"]), kf)] = (x, y, theta)
+    def _ground_truth(self, gt: GroundTruth) -> None:
+        if gt.keyframe is not None and len(self._truth) < MAX_KEYFRAMES:
+            self._truth[(gt.robot, gt.keyframe)] = gt.pose
 
-    def _scene(self, record: dict[str, Any]) -> list[Derived]:
-        scene = str(record["scene"])
-        truth = self._truth.get((int(record["robot"]), int(record["keyframe"])))
-        if scene in self._scenes or truth is None or len(self._scenes) >= MAX_SCENES:
+    def _scene(self, obs: SceneObservation) -> list[Derived]:
+        truth = self._truth.get((obs.robot, obs.keyframe))
+        if obs.scene in self._scenes or truth is None or len(self._scenes) >= MAX_SCENES:
             return []
-        self._scenes.add(scene)
+        self._scenes.add(obs.scene)
         entity = {
-            "timestamp": _time(float(record["t"])),
+            "timestamp": _time(obs.t),
             "frame_id": "world",
-            "id": f"scene {scene}",
+            "id": f"scene {obs.scene}",
             "cubes": [
                 {
                     "pose": _pose(*truth),
@@ -252,32 +252,28 @@ class FoxgloveDeriver:
                     "color": {"r": 0.2, "g": 0.2, "b": 0.2, "a": 0.6},
                 }
             ],
-            "metadata": [{"key": "scene", "value": scene}],
+            "metadata": [{"key": "scene", "value": obs.scene}],
         }
         return [(self._topic("scenes"), "foxglove.SceneUpdate", {"entities": [entity]})]
 
-    def _estimate(self, node: int, record: dict[str, Any]) -> list[Derived]:
-        t = float(record["t"])
+    def _estimate(self, node: int, estimate: Estimate) -> list[Derived]:
         frame = f"map_{node}"
+        stamp = _time(estimate.t)
         out: list[Derived] = []
         ends: dict[tuple[int, int], tuple[float, float]] = {}
-        for entry in record["poses"]:
-            robot = int(entry["robot"])
+        for robot, rows in estimate.poses.items():
             poses = []
-            for p in entry["poses"]:
-                x, y, theta = float(p["x"]), float(p["y"]), float(p["theta"])
-                if not all(_number(v) for v in (x, y, theta)):
-                    continue
-                ends[(robot, int(p["keyframe"]))] = (x, y)
+            for kf, x, y, theta in rows:
+                ends[(robot, kf)] = (x, y)
                 poses.append(_pose(x, y, theta))
-            message = {"timestamp": _time(t), "frame_id": frame, "poses": poses}
+            message = {"timestamp": stamp, "frame_id": frame, "poses": poses}
             out.append(
                 (self._topic("robot", node, "trajectory", robot), "foxglove.PosesInFrame", message)
             )
         points = []
-        for lc in record.get("loop_closures", []):
-            a = ends.get((int(lc["sender"]), int(lc["sender_keyframe"])))
-            b = ends.get((int(lc["receiver"]), int(lc["receiver_keyframe"])))
+        for lc in estimate.loop_closures:
+            a = ends.get((lc.sender, lc.sender_keyframe))
+            b = ends.get((lc.receiver, lc.receiver_keyframe))
             if a is not None and b is not None:
                 points += [{"x": a[0], "y": a[1], "z": 0.0}, {"x": b[0], "y": b[1], "z": 0.0}]
         line = {
@@ -288,7 +284,7 @@ class FoxgloveDeriver:
             "points": points,
             "color": {"r": 0.85, "g": 0.1, "b": 0.1, "a": 0.9},
         }
-        entity = {"timestamp": _time(t), "frame_id": frame, "id": "loop closures", "lines": [line]}
+        entity = {"timestamp": stamp, "frame_id": frame, "id": "loop closures", "lines": [line]}
         scene = {"entities": [entity]}
         out.append((self._topic("robot", node, "loop_closures"), "foxglove.SceneUpdate", scene))
         return out
