@@ -53,7 +53,7 @@ class ContractParams:
       ``flag_min_accusers``: credible robots disputing a sender, and more than agree with it,
       before it is flagged; ``refute_witnesses``: distinct third parties whose conclusive
       failed cycles refute a proposal; ``strike_limit``: refuted proposals that flag a sender.
-    - ``odometry_cycles``: also close cycles through the robots' signed odometry
+    - ``odometry_cycles`` (opt-in): also close cycles through the robots' signed odometry
       (``contracts.cycles``; needs ``negative_evidence``): pairwise consistency of two closures
       of one robot pair by its two robots, and triangles of three robots whose keyframes are at
       most ``max_odometry_span`` keyframes apart on each robot; a cycle counts only when its
@@ -79,7 +79,7 @@ class ContractParams:
     flag_min_accusers: int = 3
     refute_witnesses: int = 2
     strike_limit: int = 3
-    odometry_cycles: bool = True
+    odometry_cycles: bool = False
     max_odometry_span: int = 200
     cycle_sigma_max: float = 0.15
     max_cycle_candidates: int = 8
@@ -94,7 +94,6 @@ class ContractParams:
         values: dict[str, Any] = {
             "negative_evidence": False,
             "covariance_ratio": 0.0,
-            "odometry_cycles": False,
         }
         values.update(overrides)
         return cls(**values)

@@ -11,6 +11,9 @@ Encoding (big-endian)::
 
 from __future__ import annotations
 
+import functools
+import math
+import struct
 from dataclasses import dataclass
 from enum import IntEnum
 from functools import cached_property
@@ -147,18 +150,33 @@ def encode_odometry(c: OdometryCommitment) -> bytes:
 
 
 def decode_odometry(data: bytes) -> OdometryCommitment:
-    """Inverse of ``encode_odometry``; raises only ``DecodeError`` (finite floats only)."""
+    """Inverse of ``encode_odometry``; raises only ``DecodeError`` (finite floats only).
+
+    Memoised on the bytes (bounded LRU), like proposals: every node decodes each commitment
+    when it is gossiped, verified in a block and executed."""
+    if isinstance(data, bytes):
+        return _decode_odometry_bytes(data)
+    return _decode_odometry_uncached(bytes(data))
+
+
+@functools.lru_cache(maxsize=4096)
+def _decode_odometry_bytes(data: bytes) -> OdometryCommitment:
+    return _decode_odometry_uncached(data)
+
+
+def _decode_odometry_uncached(data: bytes) -> OdometryCommitment:
     r = Reader(data)
     r.header(MAGIC_ODOMETRY, (ODOMETRY_VERSION,))
     robot, first, count = r.u16(), r.u32(), r.u16()
     if not 1 <= count <= MAX_ODOMETRY_ENTRIES:
         raise DecodeError(f"odometry commitment of {count} increments")
-    entries = []
-    for _ in range(count):
-        values = [r.f64() for _ in range(12)]
-        entries.append((tuple(values[:3]), tuple(values[3:])))
+    block = r.fixed(96 * count)
     r.finish()
-    return OdometryCommitment(robot, first, tuple(entries))  # type: ignore[arg-type]
+    values = struct.unpack(f">{12 * count}d", block)
+    if not all(map(math.isfinite, values)):
+        raise DecodeError("odometry commitment holds a non-finite float")
+    entries = tuple((values[k : k + 3], values[k + 3 : k + 12]) for k in range(0, 12 * count, 12))
+    return OdometryCommitment(robot, first, entries)
 
 
 def make_odometry_tx(

@@ -11,6 +11,8 @@ from contracts.odometry import OdometryCommitment, OdometryLog, segment
 from contracts.se2 import se2_between, se2_compose
 from tests.contracts.builders import NOISE_COVARIANCE
 
+ODOMETRY = ContractParams(odometry_cycles=True)
+"""Cycles through odometry are opt-in."""
 ODOM_COV = (4e-6, 0.0, 0.0, 0.0, 4e-6, 0.0, 0.0, 0.0, 2e-5)
 
 
@@ -114,7 +116,7 @@ def test_closures_that_share_no_keyframe_validate_through_odometry():
     for p in stream:
         thesis.propose(p)
     assert thesis.validated_indices() == []
-    c = contract_with_odometry(ContractParams(), odometry)
+    c = contract_with_odometry(ODOMETRY, odometry)
     for p in stream:
         c.propose(p)
     assert c.validated_indices() == [0, 1, 2]
@@ -131,7 +133,7 @@ def test_a_wrong_closure_fails_the_odometry_triangle(offset):
         closure(truth, rng, 1, 9, 2, 3, offset=offset),
         closure(truth, rng, 2, 6, 0, 8),
     ]
-    c = contract_with_odometry(ContractParams(), odometry)
+    c = contract_with_odometry(ODOMETRY, odometry)
     for p in stream:
         c.propose(p)
     assert c.validated_indices() == [] and c.triangles == []
@@ -143,7 +145,7 @@ def test_pairwise_consistency_disputes_a_liar_behind_any_front_end():
     contradict it through both odometries (PCM), with no mutual pair and no scene."""
     rng = np.random.default_rng(5)
     truth, odometry = trajectories(rng, [0, 1])
-    c = contract_with_odometry(ContractParams(), odometry)
+    c = contract_with_odometry(ODOMETRY, odometry)
     c.propose(closure(truth, rng, 0, 5, 1, 7))
     c.propose(closure(truth, rng, 0, 12, 1, 15))
     c.propose(closure(truth, rng, 1, 9, 0, 6, offset=(3.0, 0.0)))
@@ -154,7 +156,7 @@ def test_pairwise_consistency_disputes_a_liar_behind_any_front_end():
 
 
 def test_commitments_must_be_contiguous_and_sane():
-    c = LoopClosureContract(ContractParams(), range(3))
+    c = LoopClosureContract(ODOMETRY, range(3))
     entry = ((0.5, 0.0, 0.0), ODOM_COV)
     assert c.commit_odometry(OdometryCommitment(1, 2, (entry,))) == "gap"
     assert c.commit_odometry(OdometryCommitment(1, 1, (entry, entry))) is None
