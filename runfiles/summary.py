@@ -140,6 +140,9 @@ class RunSummary(JsonDocument):
     faults: JsonObject | None = field(default=None, metadata=OMIT_NONE)
     deadreckoning: DeadReckoningSummary | None = field(default=None, metadata=OMIT_NONE)
     estimate_converged: bool | None = field(default=None, metadata=OMIT_NONE)
+    dataset: JsonObject | None = field(default=None, metadata=OMIT_NONE)
+    """A dataset replay's own figures (``bftslam.experiment.dataset``): the source, the honest
+    inter-robot closures validated, and the solve of this mode's map."""
 
     def deterministic_json(self) -> dict[str, Any]:
         """``to_json`` without ``WALL_CLOCK_FIELDS``: equal for two runs of one seed."""

@@ -99,7 +99,12 @@ def initial_loop_closures(spec: RunSpec) -> tuple[LoopClosureEdge, ...]:
 
 
 def run_one(spec: RunSpec) -> RunOutcome:
-    """Run ``spec`` and evaluate it in each of its modes."""
+    """Run ``spec`` and evaluate it in each of its modes (a dataset study replays its pose
+    graph instead: ``bftslam.experiment.dataset.run_dataset``)."""
+    if spec.dataset is not None:
+        from bftslam.experiment.dataset import run_dataset
+
+        return run_dataset(spec)
     start, cpu_start = time.perf_counter(), time.process_time()
     data = RunData(path=_virtual_path(spec))
 

@@ -21,6 +21,13 @@ A suite file (``bftslam/experiment/suites/<name>.toml``, or any path) holds::
     faults = "faults/partition.toml"  # optional: a [[fault]] file relative to the suite, or
                                       # an inline array [{t = 200.0, action = "kill", ...}]
 
+A study may replay a real 2D pose graph instead of simulating (``bftslam.experiment.dataset``):
+``dataset = "city10000"`` (shipped with gtsam) or a g2o/TORO file relative to the suite, with
+``ground_truth = "FILE"`` (required for a file); ``robots`` splits it by time, ``byzantine``,
+``attacks`` (measurement attacks), ``modes`` and ``security_threshold`` apply as above;
+``scenario``, ``duration_s``, ``scenario_overrides``, ``faults`` and
+``initial_loop_closures`` do not.
+
 Modes share one simulation per grid point: the node runtime's ledger never depends on its
 mode, so the observer node's map is optimised once per mode at the end of the run
 (``NodeRuntime.optimise_map``), which equals what a node started in that mode would publish
@@ -63,12 +70,33 @@ _STUDY_KEYS = {
     "scenario_overrides",
     "seeds",
     "faults",
+    "dataset",
+    "ground_truth",
 }
+_SIMULATION_KEYS = {"scenario", "duration_s", "scenario_overrides", "faults"}
 _SUITE_KEYS = {"name", "description", "seeds", "study"}
 
 
 class SuiteError(ValueError):
     """A suite file that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class DatasetSource:
+    """A pose-graph dataset to replay: a shipped name (``city10000``) or a g2o/TORO file, and
+    its ground truth (``None``: the shipped one)."""
+
+    graph: str
+    ground_truth: str | None = None
+
+    @property
+    def name(self) -> str:
+        """The dataset's short name."""
+        return Path(self.graph).stem if "/" in self.graph or "." in self.graph else self.graph
+
+    def describe(self) -> dict[str, Any]:
+        """As JSON."""
+        return {"graph": self.graph, "ground_truth": self.ground_truth}
 
 
 @dataclass(frozen=True)
@@ -91,6 +119,7 @@ class RunSpec:
     initial_loop_closures: bool = False
     duration_s: float = 2400.0
     faults: FaultSchedule | None = None
+    dataset: DatasetSource | None = None
 
     @property
     def run_id(self) -> str:
@@ -109,20 +138,28 @@ class RunSpec:
 
     def describe(self) -> dict[str, Any]:
         """The spec as JSON (the scenario by name)."""
-        return {
-            "suite": self.suite,
-            "study": self.study,
-            "scenario": self.scenario.name,
-            "robots": self.robots,
-            "byzantine": self.byzantine,
-            "byzantine_ids": list(self.byzantine_ids),
-            "attack": self.attack,
-            "seed": self.seed,
-            "modes": list(self.modes),
-            "security_threshold": self.security_threshold,
-            "initial_loop_closures": self.initial_loop_closures,
-            "duration_s": self.duration_s,
-        } | ({"faults": self.faults.describe()} if self.faults else {})
+        return (
+            {
+                "suite": self.suite,
+                "study": self.study,
+                "scenario": self.scenario.name,
+                "robots": self.robots,
+                "byzantine": self.byzantine,
+                "byzantine_ids": list(self.byzantine_ids),
+                "attack": self.attack,
+                "seed": self.seed,
+                "modes": list(self.modes),
+                "security_threshold": self.security_threshold,
+                "initial_loop_closures": self.initial_loop_closures,
+                "duration_s": self.duration_s,
+            }
+            | ({"faults": self.faults.describe()} if self.faults else {})
+            | (
+                {"scenario": self.dataset.name, "dataset": self.dataset.describe()}
+                if self.dataset
+                else {}
+            )
+        )
 
 
 @dataclass(frozen=True)
@@ -141,6 +178,7 @@ class Study:
     initial_loop_closures: bool = False
     seeds: int | None = None
     faults: FaultSchedule | None = None
+    dataset: DatasetSource | None = None
 
     def byzantine_counts(self, robots: int) -> list[int]:
         """Byzantine counts of this study for a swarm of ``robots``."""
@@ -172,7 +210,9 @@ class Suite:
                 else initial_loop_closures
             )
             for robots in study.robots:
-                scenario = tiled_scenario(study.scenario, robots)
+                scenario = (
+                    study.scenario if study.dataset else tiled_scenario(study.scenario, robots)
+                )
                 for byzantine in study.byzantine_counts(robots):
                     for attack in study.attacks if byzantine else ("none",):
                         for threshold in study.security_threshold:
@@ -191,6 +231,7 @@ class Suite:
                                         initial_loop_closures=ilc,
                                         duration_s=study.duration_s,
                                         faults=study.faults,
+                                        dataset=study.dataset,
                                     )
                                 )
         return out
@@ -237,6 +278,7 @@ def _study(table: dict[str, Any], index: int, path: Path) -> Study:
         raise SuiteError(f"{where}: unknown key {sorted(unknown)[0]!r}")
     name = _string(table, "name", path, default=f"study{index}")
     where = f"{path}: study {name!r}"
+    dataset = _dataset(table, path, where)
     scenario = _scenario(table, path, where)
     duration = table.get("duration_s", scenario.duration_s)
     if isinstance(duration, bool) or not isinstance(duration, int | float) or not duration > 0:
@@ -250,6 +292,8 @@ def _study(table: dict[str, Any], index: int, path: Path) -> Study:
         raise SuiteError(f"{where}: key 'byzantine_share' must be a list of numbers in [0, 1)")
     if not byzantine and not shares:
         byzantine = (0,)
+    if dataset is not None and any(n < 2 for n in robots):
+        raise SuiteError(f"{where}: key 'robots': a dataset splits into 2 robots or more")
     for n in robots:
         if any(b >= n for b in byzantine):
             raise SuiteError(f"{where}: a Byzantine count must be below the robot count {n}")
@@ -282,7 +326,44 @@ def _study(table: dict[str, Any], index: int, path: Path) -> Study:
         initial_loop_closures=ilc,
         seeds=None if seeds is None else _positive_int(seeds, "seeds", path),
         faults=faults,
+        dataset=dataset,
     )
+
+
+def _dataset(table: dict[str, Any], path: Path, where: str) -> DatasetSource | None:
+    """The study's dataset (a shipped name or a file relative to the suite), if any."""
+    from bftslam.experiment.dataset import MEASUREMENT_ATTACKS, SHIPPED
+
+    ref = table.get("dataset")
+    truth = table.get("ground_truth")
+    if ref is None:
+        if truth is not None:
+            raise SuiteError(f"{where}: key 'ground_truth' needs a 'dataset'")
+        return None
+    if not isinstance(ref, str) or not ref:
+        raise SuiteError(f"{where}: key 'dataset' must be a shipped name or a file path")
+    if truth is not None and not isinstance(truth, str):
+        raise SuiteError(f"{where}: key 'ground_truth' must be a file path")
+    clash = sorted(_SIMULATION_KEYS & set(table))
+    if clash:
+        raise SuiteError(f"{where}: key {clash[0]!r} does not apply to a dataset replay")
+    for spec in table.get("attacks", []):
+        if isinstance(spec, str) and spec.partition(":")[0] not in MEASUREMENT_ATTACKS:
+            raise SuiteError(
+                f"{where}: key 'attacks': {spec!r} needs a chain; a dataset replay takes "
+                f"measurement attacks ({', '.join(MEASUREMENT_ATTACKS)})"
+            )
+    if ref in SHIPPED and truth is None:
+        return DatasetSource(ref)
+    graph = path.parent / ref
+    if not graph.is_file():
+        raise SuiteError(f"{where}: key 'dataset': {graph}: no such file (shipped: city10000)")
+    if truth is None:
+        raise SuiteError(f"{where}: key 'ground_truth' is required for a dataset file")
+    truth_path = path.parent / truth
+    if not truth_path.is_file():
+        raise SuiteError(f"{where}: key 'ground_truth': {truth_path}: no such file")
+    return DatasetSource(str(graph.resolve()), str(truth_path.resolve()))
 
 
 def _faults(

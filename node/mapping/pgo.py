@@ -195,6 +195,8 @@ def optimise(
     *,
     max_iterations: int = 100,
     known_inliers: Collection[int] = (),
+    odometry_bounds: CovarianceBounds = ODOMETRY_BOUNDS,
+    loop_closure_bounds: CovarianceBounds = LOOP_CLOSURE_BOUNDS,
 ) -> MapEstimate:
     """Optimise the anchor's component of ``graph`` with ``loop_closures``.
 
@@ -210,6 +212,10 @@ def optimise(
     closure, so that a robust solve starts from the trusted edges. When every used loop closure
     is a known inlier there is nothing to weigh and the solve is plain LM.
 
+    Every covariance is held to ``odometry_bounds`` / ``loop_closure_bounds`` (the sensor
+    model; ``node.mapping.covariance``): a loop closure whose covariance is invalid or too
+    loose is left out (``rejected_loop_closures``), never given a default.
+
     The initial guess is dead reckoning composed with each robot's origin from a spanning tree of
     loop closures (``spanning_origins``). Cost: one sparse LM solve, ~0.15-0.2 s for 8 x 600
     keyframes and 200 loop closures; GNC solves Gauss-Newton once per outer step (~20-40 steps).
@@ -219,7 +225,7 @@ def optimise(
         raise ValueError(f"anchor robot {anchor_robot} is not in the pose graph")
     if robust not in ("none", "gnc"):
         raise ValueError(f"robust must be 'none' or 'gnc', got {robust!r}")
-    noise = NoiseModels()
+    noise = NoiseModels(odometry_bounds, loop_closure_bounds)
     lc_models: dict[int, Any] = {}
     rejected: dict[int, str] = {}
     candidates = []

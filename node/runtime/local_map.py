@@ -11,10 +11,10 @@ keeping it as ``latest_estimate_json``.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 from typing import Any
 
-from contracts import LoopClosureProposal, Status
+from contracts import LoopClosureContract, LoopClosureProposal, Status
 from node.errors import DecodeError
 from node.mapping.estimate import MapEstimate
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
@@ -42,43 +42,23 @@ class LocalMap:
         self.latest_estimate_json: dict[str, Any] | None = None
 
     def flagged_senders(self) -> frozenset[int]:
-        """Senders the contract flags as inconsistent (``LoopClosureContract.flagged_senders``,
-        from its negative evidence); empty while the contract has no such evidence."""
-        flagged = getattr(self._ctx.ledger.state.contract, "flagged_senders", None)
-        return frozenset(flagged()) if callable(flagged) else frozenset()
+        """``flagged_senders`` of the node's contract."""
+        return flagged_senders(self._ctx.ledger.state.contract)
 
     def map_inputs(self, mode: Mode | None = None) -> tuple[list[LoopClosureProposal], set[int]]:
         """The loop closures ``mode`` (default: this node's) lets into its map, and the indices
-        of those it trusts as known inliers (``secured`` only; see ``node.runtime.config.Mode``).
-
-        ``secured``: the contract's validated loop closures (the known inliers), then its pending
-        ones, none of a flagged sender. ``contract-only``: the validated ones. ``unsecured`` and
-        ``gnc``: every proposal the node knows (on chain and not refused, or refused only by the
-        contract's negative evidence, or in the mempool).
-        """
+        of those it trusts as known inliers: ``select_loop_closures`` over the contract of the
+        node's canonical chain and its mempool."""
         ctx = self._ctx
-        contract = ctx.ledger.state.contract
-        mode = mode or ctx.config.mode
-        if mode == "contract-only":
-            return [r.proposal for r in contract.records if r.status is Status.VALIDATED], set()
-        if mode == "secured":
-            flagged = self.flagged_senders()
-            kept = [r for r in contract.records if r.proposal.sender not in flagged]
-            validated = _unique(r.proposal for r in kept if r.status is Status.VALIDATED)
-            keys = {p.edge_key for p in validated}
-            pending = _unique(
-                r.proposal
-                for r in kept
-                if r.status is Status.PENDING and r.proposal.edge_key not in keys
-            )
-            return [*validated, *pending], set(range(len(validated)))
-        proposals = [r.proposal for r in contract.records if r.measured]
+        mempool = []
         for tx in ctx.ledger.mempool_transactions():
             try:
-                proposals.append(tx.proposal())
+                mempool.append(tx.proposal())
             except DecodeError:
                 continue
-        return _unique(proposals), set()
+        return select_loop_closures(
+            ctx.ledger.state.contract, mode or ctx.config.mode, mempool, self.flagged_senders()
+        )
 
     def usable_loop_closures(self, mode: Mode | None = None) -> list[LoopClosureProposal]:
         """The loop closures ``mode`` (default: this node's) lets into its map (``map_inputs``)."""
@@ -130,6 +110,43 @@ class LocalMap:
         ctx.counters["pgo_runs"] += 1
         self.latest_estimate_json = self._documents.estimate_json(estimate, edges, final=final)
         ctx.publish("estimate", json.dumps(self.latest_estimate_json).encode())
+
+
+def flagged_senders(contract: LoopClosureContract) -> frozenset[int]:
+    """Senders the contract flags as inconsistent (``LoopClosureContract.flagged_senders``, from
+    its negative evidence); empty while the contract keeps no such evidence."""
+    flagged = getattr(contract, "flagged_senders", None)
+    return frozenset(flagged()) if callable(flagged) else frozenset()
+
+
+def select_loop_closures(
+    contract: LoopClosureContract,
+    mode: Mode,
+    mempool: Iterable[LoopClosureProposal] = (),
+    flagged: Collection[int] = frozenset(),
+) -> tuple[list[LoopClosureProposal], set[int]]:
+    """The loop closures ``mode`` lets into a map, and the indices of those it trusts.
+
+    ``secured``: the contract's validated loop closures (the known inliers, indices
+    ``0..v-1``), then its pending ones, none of a ``flagged`` sender. ``contract-only``: the
+    validated ones. ``unsecured`` and ``gnc``: every proposal (on chain and not refused, or
+    refused only by the contract's negative evidence, then ``mempool``). Pure: nodes and the
+    dataset replay (``bftslam.experiment.dataset``) share it.
+    """
+    if mode == "contract-only":
+        return [r.proposal for r in contract.records if r.status is Status.VALIDATED], set()
+    if mode == "secured":
+        kept = [r for r in contract.records if r.proposal.sender not in flagged]
+        validated = _unique(r.proposal for r in kept if r.status is Status.VALIDATED)
+        keys = {p.edge_key for p in validated}
+        pending = _unique(
+            r.proposal
+            for r in kept
+            if r.status is Status.PENDING and r.proposal.edge_key not in keys
+        )
+        return [*validated, *pending], set(range(len(validated)))
+    proposals = [r.proposal for r in contract.records if r.measured]
+    return _unique([*proposals, *mempool]), set()
 
 
 def _unique(proposals: Iterable[LoopClosureProposal]) -> list[LoopClosureProposal]:
