@@ -20,7 +20,8 @@
    variants, ``collude``, ``swap``; the ledger attacks have no chain to act on here), each with
    its own seeded generator and its true starting pose (``AttackContext.start_pose``);
 4. **replays** the proposals through the contract (``LoopClosureContract``, the code every node
-   executes, balances large enough for the whole stream) and optimises robot 0's map in every
+   executes, with cycles through the committed odometry on and balances large enough for the
+   whole stream) and optimises robot 0's map in every
    mode with ``node.runtime.local_map.select_loop_closures`` and ``node.mapping.pgo.optimise``,
    as a node does; the covariance bounds follow the dataset's own noise (its median odometry
    and loop-closure sigmas);
@@ -395,8 +396,12 @@ def run_dataset(spec: RunSpec) -> RunOutcome:
     proposals = [_proposal(parts, e) for e in parts.inter]
     if attack is not None:
         proposals = _distort(proposals, attack, spec, parts)
+    # Cycles through the committed odometry: a real front end's loop closures share no keyframe,
+    # so the scene triangles alone never close (0 of City10000's closures validate without).
     params = ContractParams(
-        security_threshold=spec.security_threshold, initial_balance=len(proposals) + 100
+        security_threshold=spec.security_threshold,
+        initial_balance=len(proposals) + 100,
+        odometry_cycles=True,
     )
     contract = LoopClosureContract(params, range(spec.robots))
     odometry_refused = feed_odometry(contract, parts)

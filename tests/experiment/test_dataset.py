@@ -119,6 +119,10 @@ def test_a_replay_scores_every_mode_and_the_robust_maps_survive_a_byzantine(
     honest, attacked = (run_dataset(r) for r in runs)
     modes = {"deadreckoning", "unsecured", "gnc", "contract-only", "secured"}
     assert set(attacked.summaries) == modes
+    # cycles through the committed odometry validate closures that share no keyframe
+    figures = honest.summaries["secured"].dataset
+    assert figures is not None and figures["honest_validated_share"] > 0.5
+    assert figures["odometry_commitments_refused"] == {}
     clean = honest.summaries["unsecured"].ape_honest.rmse
     assert clean is not None and clean < 0.05
     a = {m: s.ape_honest.rmse for m, s in attacked.summaries.items()}
