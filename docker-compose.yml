@@ -27,7 +27,9 @@
 #                          (python:3.11-slim, or one built from Debian packages when no
 #                          registry answers) and writes it to .env (see docs/deploy.md)
 #   BFTSLAM_IMAGE [bftslam:latest]  the image every service runs
-# The keys are INSECURE development keys (derivable by anyone): simulations only.
+# The keys are INSECURE development keys (derivable by anyone): simulations only. The Zenoh
+# credentials are fresh per volume (docker compose down -v makes new ones); every service
+# mounts the shared volume, so on one Docker host they separate identities, not operators.
 
 # Without BFTSLAM_BASE_IMAGE (environment or .env) compose stops before anything starts and
 # says what to run: there is no base image it could pull or build on a machine without a
@@ -83,10 +85,18 @@ x-node: &node
     test: ["CMD", "bftslam-entrypoint", "health", "node"]
 
 services:
+  # Access control: the genesis service writes every identity's Zenoh credentials and the
+  # router's rules into the shared volume (zenoh/, bftslam access; docs/security.md): robot i
+  # may publish only under robot/i, only the simulator the clock, proximity, control, sensors
+  # and ground truth; the recorder and the dashboard only subscribe and query.
   router:
     <<: *image
     command: ["router"]
     restart: on-failure
+    volumes: [shared:/shared:ro]
+    depends_on:
+      genesis:
+        condition: service_completed_successfully
     healthcheck:
       <<: *client-health
       test: ["CMD", "bftslam-entrypoint", "health", "router"]
@@ -139,7 +149,7 @@ services:
     # SIGINT lets the recorder finish the MCAP file (its summary and index).
     stop_signal: SIGINT
     stop_grace_period: 30s
-    volumes: [records:/records]
+    volumes: [records:/records, shared:/shared:ro]
     depends_on:
       router:
         condition: service_healthy
@@ -156,6 +166,7 @@ services:
     restart: on-failure
     ports:
       - "${DASHBOARD_BIND:-127.0.0.1}:${DASHBOARD_PORT:-8000}:8000"
+    volumes: [shared:/shared:ro]
     depends_on:
       router:
         condition: service_healthy

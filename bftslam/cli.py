@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "bftslam.commands.contract",
     "bftslam.commands.keygen",
     "bftslam.commands.genesis",
+    "bftslam.commands.access",
     "bftslam.commands.ledger",
     "bftslam.commands.router",
     "bftslam.commands.record",

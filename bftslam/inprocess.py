@@ -38,15 +38,15 @@ from node.errors import DecodeError
 from node.genesis import Genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
-from node.messages import encode_message
 from node.runtime import Action, Listen, NodeRuntime, Publish, Request
+from node.sealed import Sealer
 from node.store import BlockStore
 from node.transport.base import Transport
 from node.transport.memory import MemoryBus, MemoryTransport
 from node.transport.neighbours import NeighbourSubscriptions
 from simulator.faults import FaultCursor, FaultEvent, FaultSchedule
 from simulator.keyframe_log import serve_keyframe_log
-from simulator.publishing import key_for
+from simulator.publishing import sealed
 from simulator.scenario import Scenario
 from simulator.simulation import Simulation
 
@@ -311,22 +311,28 @@ Step = tuple[float, list[tuple[str, bytes]]]
 """The simulated time after one simulator step and the ``(key, payload)`` it publishes."""
 
 
-def _stepped(sim: Simulation, keys: Keys, duration: float) -> Iterator[Step]:
-    """Step ``sim`` to ``duration``, encoding each step's messages (after the step, so a fault
+def dev_sealer(genesis: Genesis) -> Sealer:
+    """The simulator's sealer in process: the INSECURE dev simulator key of ``make_dev_genesis``
+    for ``genesis``'s chain id."""
+    return Sealer(crypto.dev_simulator_key(), genesis.genesis_hash)
+
+
+def _stepped(sim: Simulation, keys: Keys, duration: float, sealer: Sealer) -> Iterator[Step]:
+    """Step ``sim`` to ``duration``, sealing each step's messages (after the step, so a fault
     applied at that time is already in force when they are published)."""
     while sim.t < duration:
         messages = sim.step()
-        yield sim.t, [(key_for(keys, msg), encode_message(msg)) for msg in messages]
+        yield sim.t, [sealed(keys, sealer, msg) for msg in messages]
 
 
 @functools.lru_cache(maxsize=2)
 def _simulation_stream(
-    scenario: Scenario, seed: int, duration: float, swarm: str
+    scenario: Scenario, seed: int, duration: float, swarm: str, sealer: Sealer
 ) -> tuple[Simulation, tuple[Step, ...]]:
     """The whole message stream of one simulation, and the simulation at its end (memoised:
-    an experiment's runs of one seed differ only in their nodes)."""
+    an experiment's runs of one seed and genesis differ only in their nodes)."""
     sim = Simulation(scenario, seed=seed)
-    return sim, tuple(_stepped(sim, Keys(swarm), duration))
+    return sim, tuple(_stepped(sim, Keys(swarm), duration, sealer))
 
 
 def run_in_process(
@@ -367,12 +373,15 @@ def run_in_process(
         if tap is not None:
             publisher.subscribe(keys.everything, lambda k, p: tap(k, p, clock[0]))
         steps: Iterable[Step]
+        sealer = dev_sealer(genesis)
         if reuse_simulation and schedule is None:
-            sim, steps = _simulation_stream(spec.scenario, spec.seed, duration, genesis.swarm)
+            sim, steps = _simulation_stream(
+                spec.scenario, spec.seed, duration, genesis.swarm, sealer
+            )
         else:
             sim = Simulation(spec.scenario, seed=spec.seed, faults=schedule)
-            steps = _stepped(sim, keys, duration)
-        serve_keyframe_log(publisher, keys, sim, lambda: clock[0])
+            steps = _stepped(sim, keys, duration, sealer)
+        serve_keyframe_log(publisher, keys, sim, lambda: clock[0], sealer)
         next_progress = 0.0
         for t, batch in steps:
             clock[0] = t

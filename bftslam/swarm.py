@@ -20,6 +20,8 @@ metadata lists the schedule and, before the finish, what was injected.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -32,17 +34,27 @@ from typing import IO, Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from bftslam.credentials import SIMULATOR_KEY_FILE, finish_command, run_sealer, verifier_of
 from bftslam.errors import SwarmError, SwarmOptionsError
 from bftslam.run_config import RunConfig, last_ids
 from bftslam.swarm_faults import FaultRunner, load_fault_schedule
+from bftslam.swarm_signals import (
+    INTERRUPT_FINAL_S,
+    INTERRUPT_SIM_S,
+    PARENT_ENV,
+    RunSignals,
+    stop_processes,
+)
+from bftslam.zenoh_access import SIMULATOR, robot_user, write_access
 from node import crypto
 from node.attacks import AttackError
 from node.documents import NodeStatus, RunInfo
 from node.errors import NodeError
-from node.genesis import save_genesis
+from node.genesis import load_genesis, save_genesis, with_overrides
 from node.keys import Keys
 from node.messages import ClockTick, decode_message
 from node.runtime.config import ROBUST_MODES
+from node.sealed import SealVerifier
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 from simulator.errors import ScenarioError
 from simulator.scenario import Scenario, load_scenario
@@ -184,6 +196,7 @@ class Supervisor:
             stdout=log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
+            env={**os.environ, PARENT_ENV: str(os.getpid())},  # it dies with us (SIGKILL too)
         )
         child = Child(name, process, log)
         self.children[name] = child
@@ -229,6 +242,38 @@ class Supervisor:
         for name in list(self.children):
             self.stop(name)
 
+    def stop_group(
+        self,
+        names: list[tuple[str, str]],
+        grace_s: float,
+        abort: threading.Event | None = None,
+    ) -> None:
+        """Signal the children ``(name, signal name)`` all at once, SIGKILL those still up
+        after ``grace_s`` (``swarm_signals.stop_processes``), close their logs."""
+        group = [self.children[n] for n, _ in names if n in self.children]
+        for child in group:
+            child.expected_exit = True
+        signums = {n: getattr(signal, sig) for n, sig in names}
+        stop_processes([(c.process, signums[c.name]) for c in group], grace_s, abort)
+        for child in group:
+            child.log.close()
+
+    def shutdown(self, robots: int, signals: RunSignals, interrupted: bool) -> None:
+        """Stop every child in order (nodes, simulator and dashboard; then the recorder, which
+        records their last words; then the router), within ``STOP_BUDGET_S`` of a signal."""
+        deadline = signals.deadline()
+
+        def grace(normal_s: float, share: float) -> float:
+            if deadline is None:
+                return normal_s
+            return max(0.2, min(normal_s, share * (deadline - time.monotonic())))
+
+        first = [(f"node{r}", "SIGTERM") for r in range(robots)]
+        first += [("simulator", "SIGINT"), ("dashboard", "SIGINT")]
+        self.stop_group(first, grace(20.0, 0.5), signals.abort)
+        self.stop_group([("recorder", "SIGINT")], grace(60.0, 0.8), signals.abort)
+        self.stop_group(list((n, "SIGTERM") for n in self.children), grace(20.0, 0.9))
+
     def tail(self, name: str, lines: int = 5) -> str:
         """Last lines of a child's log (for error reports)."""
         path = self.log_dir / f"{name}.log"
@@ -242,9 +287,12 @@ class Supervisor:
 class SwarmWatcher:
     """The launcher's own Zenoh client: watches clock and node statuses."""
 
-    def __init__(self, transport: ZenohTransport, keys: Keys) -> None:
+    def __init__(
+        self, transport: ZenohTransport, keys: Keys, verifier: SealVerifier | None = None
+    ) -> None:
         self.transport = transport
         self.keys = keys
+        self.verifier = verifier  # the clock is read only when sealed by the simulator
         self.sim_t = 0.0
         self.statuses: dict[int, NodeStatus] = {}
         self.final: set[int] = set()
@@ -255,10 +303,13 @@ class SwarmWatcher:
 
     def _on_clock(self, key: str, payload: bytes) -> None:
         try:
-            tick = decode_message(payload)
+            if self.verifier is not None:
+                tick = self.verifier.open(key, payload)  # only the simulator's sealed clock
+            else:
+                tick = decode_message(payload)
         except NodeError:
             return
-        if isinstance(tick, ClockTick):
+        if isinstance(tick, ClockTick) and tick.t >= self.sim_t:
             self.sim_t = tick.t
 
     def _on_status(self, key: str, payload: bytes) -> None:
@@ -293,9 +344,12 @@ def _wait(
     supervisor: Supervisor,
     watcher: SwarmWatcher | None = None,
     what: str = "the swarm to start",
+    signals: RunSignals | None = None,
 ) -> None:
     deadline = time.monotonic() + timeout_s
     while not condition():
+        if signals is not None and signals.finish.is_set():
+            raise SwarmInterrupted(what)
         _check_children(supervisor)
         if time.monotonic() > deadline:
             raise SwarmError(f"timed out after {timeout_s:.0f} s waiting for {what} (see the logs)")
@@ -304,6 +358,10 @@ def _wait(
             watcher.changed.clear()
         else:
             time.sleep(0.1)
+
+
+class SwarmInterrupted(Exception):
+    """A signal arrived while the launcher waited for ``what`` (not a failure of the swarm)."""
 
 
 def _check_children(supervisor: Supervisor) -> None:
@@ -317,11 +375,16 @@ def _check_children(supervisor: Supervisor) -> None:
         )
 
 
-def _open_client(endpoint: str, timeout_s: float, supervisor: Supervisor) -> ZenohTransport:
+def _open_client(
+    endpoint: str, timeout_s: float, supervisor: Supervisor, config: Path | None = None
+) -> ZenohTransport:
     deadline = time.monotonic() + timeout_s
+    settings = ZenohSettings(
+        mode="client", connect=(endpoint,), config_file=None if config is None else str(config)
+    )
     while True:
         try:
-            return ZenohTransport(ZenohSettings(mode="client", connect=(endpoint,)))
+            return ZenohTransport(settings)
         except TransportError:
             _check_children(supervisor)
             if time.monotonic() > deadline:
@@ -335,8 +398,13 @@ def prepare(out: Path, config: RunConfig) -> tuple[Path, Path]:
         (out / "keys").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SwarmOptionsError(f"{out}: cannot create output directory: {exc.strerror}") from exc
+    # The simulator's key is fresh for every run (the robots' dev keys are derivable by anyone;
+    # this one is what nodes trust for their clock, sensors and control: node.sealed).
+    simulator_seed = crypto.random_seed()
+    crypto.save_simulator_key_file(out / "keys" / SIMULATOR_KEY_FILE, simulator_seed)
+    genesis = with_overrides(config.genesis(), simulator_key=crypto.public_key(simulator_seed))
     genesis_path = out / "genesis.json"
-    save_genesis(genesis_path, config.genesis())
+    save_genesis(genesis_path, genesis)
     for robot in range(config.robots):
         key = crypto.make_key_file(robot, crypto.dev_key(robot), insecure_dev_key=True)
         crypto.save_key_file(out / "keys" / f"robot{robot}.json", key)
@@ -397,8 +465,15 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             f"port {opts.dashboard_port} is in use: pick another with --port or use --no-dashboard"
         )
     genesis_path, keys_dir = prepare(opts.out, config)
+    sealer = run_sealer(genesis_path, keys_dir)
     keys = Keys(opts.swarm)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
+    # Fresh Zenoh credentials and the router's access control for this run (mode 0600).
+    access = write_access(opts.out / "zenoh", opts.swarm, opts.robots, [endpoint], [endpoint])
+
+    def zenoh(identity: str) -> list[str]:
+        return ["--zenoh-config", str(access.client_config(identity))]
+
     supervisor = Supervisor(opts.out / "logs")
     byzantine = opts.byzantine_ids()
     wall_start = time.time()
@@ -406,7 +481,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
     transport: ZenohTransport | None = None
     client = ["--zenoh-mode", "client", "--connect", endpoint]
     argvs = {
-        robot: [*argv, *client]
+        robot: [*argv, *client, *zenoh(robot_user(robot))]
         for robot, argv in node_argvs(config, opts.out, genesis_path, keys_dir).items()
     }
     faults = (
@@ -415,15 +490,18 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
             supervisor,
             argvs.__getitem__,
             lambda robot: opts.out / f"node{robot}",
-            config.genesis(),
+            load_genesis(genesis_path),
         )
         if schedule is not None
         else None
     )
+    signals = RunSignals()
+    signals.install()
     try:
-        supervisor.start("router", ["router", "--listen", endpoint])
-        transport = _open_client(endpoint, 15.0, supervisor)
-        watcher = SwarmWatcher(transport, keys)
+        supervisor.start("router", ["router", "--config", str(access.router_config)])
+        # The launcher holds the simulator's key, and logs in as the simulator.
+        transport = _open_client(endpoint, 15.0, supervisor, access.client_config(SIMULATOR))
+        watcher = SwarmWatcher(transport, keys, verifier_of(sealer))
         supervisor.start(
             "recorder",
             [
@@ -437,6 +515,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 "--mode",
                 "client",
                 "--force",
+                *zenoh("recorder"),
             ],
         )
         if opts.dashboard_port is not None:
@@ -452,6 +531,7 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                     str(opts.dashboard_port),
                     "--genesis",
                     str(genesis_path),
+                    *zenoh("dashboard"),
                 ],
             )
         for robot, argv in argvs.items():
@@ -463,7 +543,11 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         )
         console.print(f"layout {layout}")
         _wait(
-            lambda: len(watcher.seen()) == opts.robots, opts.startup_timeout_s, supervisor, watcher
+            lambda: len(watcher.seen()) == opts.robots,
+            opts.startup_timeout_s,
+            supervisor,
+            watcher,
+            signals=signals,
         )
         run_key = keys.swarm_topic("run")
         if not transport.wait_for_subscribers(run_key, 15.0):
@@ -478,6 +562,10 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 "simulate",
                 "--swarm",
                 opts.swarm,
+                "--genesis",
+                str(genesis_path),
+                "--key",
+                str(keys_dir / SIMULATOR_KEY_FILE),
                 "--scenario",
                 opts.scenario,
                 "--seed",
@@ -494,89 +582,76 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
                 "client",
                 "--connect",
                 endpoint,
+                *zenoh(SIMULATOR),
                 *(["--faults", opts.faults] if opts.faults is not None else []),
             ],
         )
         sim_wall_start = time.monotonic()
-        try:
-            with Progress(
-                TextColumn("[bold]simulated[/] {task.completed:.0f}/{task.total:.0f} s"),
-                BarColumn(),
-                TextColumn("{task.fields[heads]}"),
-                TimeElapsedColumn(),
-                console=console,
-                transient=False,
-            ) as progress:
-                task = progress.add_task("run", total=opts.duration, heads="")
-                next_run_info = time.monotonic() + RUN_INFO_PERIOD_S
-                while sim.process.poll() is None:
-                    if faults is not None:
-                        faults.step(watcher.sim_t, time.monotonic() - sim_wall_start)
-                    _check_children(supervisor)
-                    if time.monotonic() >= next_run_info:
-                        # Late joiners (a dashboard opened mid-run) learn the run this way;
-                        # readers keep the last copy.
-                        next_run_info = time.monotonic() + RUN_INFO_PERIOD_S
-                        transport.publish(run_key, json.dumps(run_meta.to_json()).encode())
-                    heights = [s.head.height for s in watcher.statuses.values()]
-                    progress.update(
-                        task,
-                        completed=min(watcher.sim_t, opts.duration),
-                        heads=f"heights {min(heights, default=0)}-{max(heights, default=0)}",
-                    )
-                    time.sleep(faults.sleep_s(watcher.sim_t, opts.speed) if faults else 0.25)
+        # The simulation, until it ends or a signal finishes it (bftslam.swarm_signals).
+        with Progress(
+            TextColumn("[bold]simulated[/] {task.completed:.0f}/{task.total:.0f} s"),
+            BarColumn(),
+            TextColumn("{task.fields[heads]}"),
+            TimeElapsedColumn(),
+            console=console,
+            transient=False,
+        ) as progress:
+            task = progress.add_task("run", total=opts.duration, heads="")
+            next_run_info = time.monotonic() + RUN_INFO_PERIOD_S
+            while sim.process.poll() is None and not signals.finish.is_set():
+                if faults is not None:
+                    faults.step(watcher.sim_t, time.monotonic() - sim_wall_start)
+                _check_children(supervisor)
+                if time.monotonic() >= next_run_info:
+                    # Late joiners (a dashboard opened mid-run) learn the run this way;
+                    # readers keep the last copy.
+                    next_run_info = time.monotonic() + RUN_INFO_PERIOD_S
+                    transport.publish(run_key, json.dumps(run_meta.to_json()).encode())
+                heights = [s.head.height for s in watcher.statuses.values()]
+                progress.update(
+                    task,
+                    completed=min(watcher.sim_t, opts.duration),
+                    heads=f"heights {min(heights, default=0)}-{max(heights, default=0)}",
+                )
+                time.sleep(faults.sleep_s(watcher.sim_t, opts.speed) if faults else 0.25)
+            if not signals.finish.is_set():
                 progress.update(task, completed=opts.duration)
+        if signals.finish.is_set():
+            interrupted = True
+            console.print("[yellow]interrupted: finishing the run (again to abort)[/]")
+            supervisor.stop("simulator", "SIGINT", timeout_s=INTERRUPT_SIM_S)
+        else:
             sim.expected_exit = True
             if sim.process.returncode != 0:
                 raise SwarmError(
                     f"simulator exited with code {sim.process.returncode}: "
                     f"{supervisor.tail('simulator', 1)}"
                 )
-        except KeyboardInterrupt:
-            interrupted = True
-            console.print("[yellow]interrupted: finishing the run[/]")
-            supervisor.stop("simulator", "SIGINT")
         sim_wall = time.monotonic() - sim_wall_start
         if faults is not None and schedule is not None:
             run_meta = replace(
                 run_meta, faults={"schedule": schedule.describe(), "injected": faults.injected}
             )
             transport.publish(run_key, json.dumps(run_meta.to_json()).encode())
-        finish = json.dumps(
-            {"type": "control", "v": 1, "command": "finish", "t": watcher.sim_t, "wall_s": sim_wall}
-        ).encode()
-        resend = [0.0]
-
-        def finished() -> bool:
-            # A node restarted just before the end may not have subscribed yet when the finish
-            # was first published: say it again every FINISH_RESEND_S until every node is done.
-            if time.monotonic() >= resend[0]:
-                transport.publish(keys.swarm_topic("control"), finish)
-                resend[0] = time.monotonic() + FINISH_RESEND_S
-            return watcher.final >= set(range(opts.robots)) - (faults.down if faults else set())
-
-        _wait(
-            finished,
-            opts.finish_timeout(),
-            supervisor,
-            watcher,
-            what="every node's final map",
-        )
-        # Blocks still in flight when the run ended may land after a node's final status; the
-        # node then publishes it again. Give the heads a moment to agree before stopping.
-        settle = time.monotonic() + 5.0
-        while time.monotonic() < settle and not watcher.heads_agree():
-            watcher.changed.wait(0.2)
-            watcher.changed.clear()
+        if not signals.abort.is_set():
+            finish = finish_command(keys, sealer, watcher.sim_t, sim_wall)
+            transport.publish(*finish)
+            interrupted = _wait_for_finals(
+                opts, supervisor, watcher, signals, faults, interrupted, finish
+            )
+    except SwarmInterrupted:
+        if not signals.abort.is_set():
+            signals.abort.set()  # interrupted before there was a run to finish
+            console.print("[yellow]interrupted before the simulation ran: stopping[/]")
     finally:
-        for robot in range(opts.robots):
-            supervisor.stop(f"node{robot}")
-        supervisor.stop("simulator", "SIGINT")
-        supervisor.stop("recorder", "SIGINT", timeout_s=60.0)
-        supervisor.stop("dashboard", "SIGINT")
         if transport is not None:
             transport.close()
-        supervisor.stop("router")
+        supervisor.shutdown(opts.robots, signals, interrupted)
+        signals.restore()
+    if signals.abort.is_set():
+        raise SwarmError(
+            f"aborted ({', '.join(signals.names)}): every process stopped, the run not evaluated"
+        )
     summary = _evaluate(opts, interrupted)
     if faults is not None:
         from runfiles.export import write_json
@@ -584,6 +659,65 @@ def run_swarm(opts: SwarmOptions) -> dict[str, Any]:
         faults.patch_summary(summary)
         write_json(opts.out / "evaluation" / "summary.json", summary)
     return summary
+
+
+def _wait_for_finals(
+    opts: SwarmOptions,
+    supervisor: Supervisor,
+    watcher: SwarmWatcher,
+    signals: RunSignals,
+    faults: FaultRunner | None,
+    interrupted: bool,
+    finish: tuple[str, bytes],
+) -> bool:
+    """Wait for every running node's final map after ``finish``; return ``interrupted`` (a
+    SIGINT meanwhile cuts the wait short and counts as one). Interrupted, the nodes get
+    ``INTERRUPT_FINAL_S`` (the run is evaluated with what they published by then). ``finish``
+    goes out again every ``FINISH_RESEND_S`` until then: a node whose session was re-opened
+    while it went out once would otherwise never finish (a finished node ignores it)."""
+    expected = set(range(opts.robots)) - (faults.down if faults else set())
+    last = [time.monotonic()]
+
+    def all_final() -> bool:
+        if time.monotonic() - last[0] >= FINISH_RESEND_S:
+            last[0] = time.monotonic()
+            watcher.transport.publish(*finish)
+        return watcher.final >= expected
+
+    if not interrupted:
+        try:
+            _wait(
+                all_final,
+                opts.finish_timeout(),
+                supervisor,
+                watcher,
+                what="every node's final map",
+                signals=signals,
+            )
+        except SwarmInterrupted:
+            interrupted = True
+            console.print("[yellow]interrupted: finishing the run (again to abort)[/]")
+        else:
+            # Blocks still in flight when the run ended may land after a node's final status;
+            # the node then publishes it again. Give the heads a moment to agree.
+            settle = time.monotonic() + 5.0
+            while (
+                time.monotonic() < settle
+                and not watcher.heads_agree()
+                and not signals.finish.is_set()
+            ):
+                watcher.changed.wait(0.2)
+                watcher.changed.clear()
+            return interrupted
+    deadline = time.monotonic() + INTERRUPT_FINAL_S
+    while not all_final() and not signals.abort.is_set():
+        if time.monotonic() > deadline:
+            missing = sorted(expected - watcher.final)
+            console.print(f"[yellow]no final map from robots {missing}: evaluating without[/]")
+            break
+        watcher.changed.wait(0.1)
+        watcher.changed.clear()
+    return interrupted
 
 
 def _evaluate(opts: SwarmOptions, interrupted: bool) -> dict[str, Any]:

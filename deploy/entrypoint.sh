@@ -13,8 +13,10 @@ set -euo pipefail
 : "${PGO_INTERVAL:=}" "${PROXIMITY_FILTER:=on}" "${SIGNER_LIMIT:=}"
 : "${ROUTER:=tcp/router:7447}"
 SHARED=/shared
-CLIENT_CONFIG=/etc/bftslam/zenoh/node-client.json5
-ZENOH=(--zenoh-config "$CLIENT_CONFIG" --connect "$ROUTER")
+# Zenoh identities: the genesis service writes one client config per identity (its user and
+# password) and the router's access control into $SHARED/zenoh (bftslam access; docs/security.md).
+ACCESS=$SHARED/zenoh
+zenoh() { echo --zenoh-config "$ACCESS/$1.json5" --connect "$ROUTER"; }
 
 die() { echo "bftslam-entrypoint: error: $*" >&2; exit 2; }
 int() { [[ "$2" =~ ^[0-9]+$ ]] || die "$1 must be a whole number, got '$2'"; }
@@ -57,6 +59,9 @@ PY
     # Dev keys and genesis time 0 make the genesis deterministic: rewriting it on every start
     # keeps the nodes' volumes valid, and a changed SIGNER_LIMIT is reported by the nodes.
     bftslam genesis "${args[@]}"
+    # Credentials are kept across restarts (a running router and its clients share them).
+    bftslam access --swarm "$SWARM" --robots "$ROBOTS" --out "$ACCESS" --keep \
+        --listen tcp/0.0.0.0:7447 --connect "$ROUTER"
     local ids="" attack=null
     if ((BYZANTINE > 0)); then
         ids=$(byzantine_ids)
@@ -73,7 +78,9 @@ node() {
     local id=$1
     int "robot id" "$id"
     local args=(node --id "$id" --genesis "$SHARED/genesis.json" --key "$SHARED/keys/robot-$id.json"
-        --data /data --mode "$MODE" --seed "$SEED" "${ZENOH[@]}")
+        --data /data --mode "$MODE" --seed "$SEED")
+    # shellcheck disable=SC2207
+    args+=($(zenoh "robot$id"))
     # GNC solves are ~50x dearer than plain LM: the launcher's default interval.
     local pgo=$PGO_INTERVAL
     if [[ -z "$pgo" ]]; then if [[ "$MODE" == gnc ]]; then pgo=600; else pgo=60; fi; fi
@@ -84,8 +91,11 @@ node() {
 }
 
 simulator() {
-    local args=(simulate --swarm "$SWARM" --scenario "$SCENARIO" --seed "$SEED" --robots "$ROBOTS"
-        --speed "$SPEED" --wait-for-nodes 300 --run-info "$SHARED/run.json" "${ZENOH[@]}")
+    local args=(simulate --swarm "$SWARM" --genesis "$SHARED/genesis.json"
+        --key "$SHARED/keys/simulator.json" --scenario "$SCENARIO" --seed "$SEED" --robots "$ROBOTS"
+        --speed "$SPEED" --wait-for-nodes 300 --run-info "$SHARED/run.json")
+    # shellcheck disable=SC2207
+    args+=($(zenoh simulator))
     if [[ "$DURATION" == forever ]]; then args+=(--forever); else args+=(--duration "$DURATION"); fi
     exec bftslam "${args[@]}"
 }
@@ -96,11 +106,13 @@ recorder() {
     local file
     file=run-$(date -u +%Y%m%dT%H%M%SZ).mcap
     ln -sfn "$file" /records/latest.mcap
-    exec bftslam record --swarm "$SWARM" --out "/records/$file" "${ZENOH[@]}"
+    # shellcheck disable=SC2046
+    exec bftslam record --swarm "$SWARM" --out "/records/$file" $(zenoh recorder)
 }
 
 dashboard() {
-    exec bftslam dashboard --swarm "$SWARM" --host 0.0.0.0 --port 8000 "${ZENOH[@]}"
+    # shellcheck disable=SC2046
+    exec bftslam dashboard --swarm "$SWARM" --host 0.0.0.0 --port 8000 $(zenoh dashboard)
 }
 
 # Health checks read /proc/net/tcp{,6} (no extra packages): ports are in hex there, state
@@ -128,7 +140,7 @@ health() {
 role=${1:-help}
 if [[ $# -gt 0 ]]; then shift; fi
 case "$role" in
-    router) exec bftslam router --config /etc/bftslam/zenoh/router.json5 "$@" ;;
+    router) exec bftslam router --config "$ACCESS/router.json5" "$@" ;;
     genesis) genesis ;;
     node) node "$@" ;;
     simulator) simulator ;;

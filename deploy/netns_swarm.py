@@ -31,14 +31,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bftslam.credentials import SIMULATOR_KEY_FILE, finish_command, run_sealer, verifier_of
 from bftslam.errors import CliError, RunFailure, SwarmError, SwarmOptionsError
 from bftslam.swarm import Child, Supervisor, SwarmOptions, SwarmWatcher, node_argvs, prepare
+from bftslam.zenoh_access import SIMULATOR, AccessFiles, write_access
 from node.keys import Keys
 from node.transport.zenoh_adapter import TransportError, ZenohSettings, ZenohTransport
 
 DEPLOY = Path(__file__).resolve().parent
 CLIENT_CONFIG = DEPLOY / "zenoh" / "node-client.json5"
-ROUTER_CONFIG = DEPLOY / "zenoh" / "router.json5"
 PORT = 7447
 SUBNET = "10.213"
 
@@ -192,12 +193,17 @@ def wait(what: str, condition: Any, timeout_s: float, supervisor: NamespaceSuper
         time.sleep(0.2)
 
 
-def open_client(endpoint: str, supervisor: NamespaceSupervisor) -> ZenohTransport:
-    """The script's own Zenoh client, once the router answers."""
+def open_client(
+    endpoint: str, supervisor: NamespaceSupervisor, config: Path | None = None
+) -> ZenohTransport:
+    """The script's own Zenoh client (as ``config``'s identity), once the router answers."""
     deadline = time.monotonic() + 20.0
+    file = None if config is None else str(config)
     while True:
         try:
-            return ZenohTransport(ZenohSettings(mode="client", connect=(endpoint,)))
+            return ZenohTransport(
+                ZenohSettings(mode="client", connect=(endpoint,), config_file=file)
+            )
         except TransportError:
             supervisor.check()
             if time.monotonic() > deadline:
@@ -205,9 +211,10 @@ def open_client(endpoint: str, supervisor: NamespaceSupervisor) -> ZenohTranspor
             time.sleep(0.2)
 
 
-def zenoh_flags(endpoint: str) -> list[str]:
-    """An explicit endpoint over the client configuration (multicast scouting off)."""
-    return ["--zenoh-config", str(CLIENT_CONFIG), "--connect", endpoint]
+def zenoh_flags(endpoint: str, config: Path = CLIENT_CONFIG) -> list[str]:
+    """An explicit endpoint over a client configuration (multicast scouting off; the run's
+    identity and password from ``bftslam.zenoh_access``)."""
+    return ["--zenoh-config", str(config), "--connect", endpoint]
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -231,6 +238,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     config = opts.run_config()
     genesis_path, keys_dir = prepare(opts.out, config)
     argvs = node_argvs(config, opts.out, genesis_path, keys_dir)
+    # Fresh credentials and the router's access control, as `bftslam swarm` (docs/security.md).
+    access = write_access(
+        opts.out / "zenoh", opts.swarm, opts.robots, [f"tcp/0.0.0.0:{PORT}"], [f"tcp/router:{PORT}"]
+    )
     prefix = args.prefix or f"bft{os.getpid() % 10000}"
     topo = Topology(prefix, args.groups, args.robots, free_host_subnet())
     supervisor = NamespaceSupervisor(opts.out / "logs")
@@ -240,21 +251,28 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         (opts.out / "netns.json").write_text(json.dumps(topo.describe(), indent=2) + "\n")
         host_ep = topo.router_for_host()
         say(f"router in {topo.hub} ({host_ep}), {args.groups} node groups, output {opts.out}")
-        # The router listens on all of its namespace's addresses (router.json5).
-        supervisor.start_in(topo.hub, "router", ["router", "--config", str(ROUTER_CONFIG)])
-        transport = open_client(host_ep, supervisor)
-        watcher = SwarmWatcher(transport, Keys(opts.swarm))
+        # The router listens on all of its namespace's addresses, with access control.
+        router = ["router", "--config", str(access.router_config)]
+        supervisor.start_in(topo.hub, "router", router)
+        transport = open_client(host_ep, supervisor, access.client_config(SIMULATOR))
+        sealer = run_sealer(genesis_path, keys_dir)
+        watcher = SwarmWatcher(transport, Keys(opts.swarm), verifier_of(sealer))
         record = ["record", "--out", str(opts.out / "run.mcap"), "--swarm", opts.swarm]
-        supervisor.start_in(None, "recorder", [*record, "--force", *zenoh_flags(host_ep)])
+        recorder = zenoh_flags(host_ep, access.client_config("recorder"))
+        supervisor.start_in(None, "recorder", [*record, "--force", *recorder])
         if args.port:
             dash = ["dashboard", "--swarm", opts.swarm, "--port", str(args.port)]
-            supervisor.start_in(None, "dashboard", [*dash, *zenoh_flags(host_ep)])
+            dash += zenoh_flags(host_ep, access.client_config("dashboard"))
+            supervisor.start_in(None, "dashboard", dash)
         for robot in range(opts.robots):
             k = topo.group_of(robot)
-            argv = [*argvs[robot], *zenoh_flags(topo.router_for_group(k))]
+            argv = [
+                *argvs[robot],
+                *zenoh_flags(topo.router_for_group(k), access.robot_config(robot)),
+            ]
             supervisor.start_in(topo.group(k), f"node{robot}", argv)
         wait("every node's status", lambda: len(watcher.seen()) == opts.robots, 90, supervisor)
-        simulate(opts, transport, watcher, supervisor, host_ep)
+        simulate(opts, transport, watcher, supervisor, host_ep, genesis_path, keys_dir, access)
     finally:
         for robot in range(opts.robots):
             supervisor.stop(f"node{robot}")
@@ -282,6 +300,9 @@ def simulate(
     watcher: SwarmWatcher,
     supervisor: NamespaceSupervisor,
     endpoint: str,
+    genesis_path: Path,
+    keys_dir: Path,
+    access: AccessFiles,
 ) -> None:
     """Publish the run metadata, run the simulator, finish the nodes (as ``bftslam swarm``)."""
     keys = watcher.keys
@@ -293,12 +314,14 @@ def simulate(
     argv = [
         "simulate",
         f"--swarm={opts.swarm}",
+        f"--genesis={genesis_path}",
+        f"--key={keys_dir / SIMULATOR_KEY_FILE}",
         f"--scenario={opts.scenario}",
         f"--seed={opts.seed}",
         f"--robots={opts.robots}",
         f"--duration={opts.duration}",
         f"--speed={opts.speed}",
-        *zenoh_flags(endpoint),
+        *zenoh_flags(endpoint, access.client_config(SIMULATOR)),
     ]
     supervisor.start_in(None, "simulator", argv)
     sim = supervisor.children["simulator"]
@@ -309,15 +332,17 @@ def simulate(
     if sim.process.returncode != 0:
         tail = supervisor.tail("simulator", 1)
         raise RunFailure(f"simulator exited {sim.process.returncode}: {tail}")
-    finish = {
-        "type": "control",
-        "v": 1,
-        "command": "finish",
-        "t": watcher.sim_t,
-        "wall_s": time.monotonic() - wall0,
-    }
-    transport.publish(keys.swarm_topic("control"), json.dumps(finish).encode())
-    wait("every final map", lambda: watcher.final >= set(range(opts.robots)), 300, supervisor)
+    sealer = run_sealer(genesis_path, keys_dir)
+    finish = finish_command(keys, sealer, watcher.sim_t, time.monotonic() - wall0)
+    last = [0.0]
+
+    def all_final() -> bool:  # finish again every 2 s: a re-opened session may have missed it
+        if time.monotonic() - last[0] >= 2.0:
+            last[0] = time.monotonic()
+            transport.publish(*finish)
+        return watcher.final >= set(range(opts.robots))
+
+    wait("every final map", all_final, 300, supervisor)
     # Late blocks may still land after a final status (the node then publishes it again).
     settle = time.monotonic() + 5.0
     while time.monotonic() < settle and not watcher.heads_agree():

@@ -139,6 +139,15 @@ def dev_key(robot: int) -> bytes:
     return sha256(DEV_KEY_PREFIX + str(robot).encode("ascii"))
 
 
+DEV_SIMULATOR_NAME = "simulator"
+
+
+def dev_simulator_key() -> bytes:
+    """INSECURE deterministic seed of the simulator (``dev_key``'s rule with the name
+    ``simulator``): the in-process swarm and dev genesis files; anyone can derive it."""
+    return sha256(DEV_KEY_PREFIX + DEV_SIMULATOR_NAME.encode("ascii"))
+
+
 def random_seed() -> bytes:
     """A fresh random 32-byte seed from the OS (used by ``bftslam keygen`` only)."""
     return bytes(nacl.utils.random(SEED_SIZE))
@@ -173,6 +182,49 @@ def save_key_file(path: str | Path, key: KeyFile) -> None:
     p = Path(path)
     p.write_text(json.dumps(key.to_dict(), indent=2) + "\n", encoding="utf-8")
     p.chmod(0o600)
+
+
+SIMULATOR_ROLE = "simulator"
+
+
+def save_simulator_key_file(path: str | Path, seed: bytes, insecure_dev_key: bool = False) -> None:
+    """Write the simulator's key file (mode 0600): ``{"role": "simulator", "public_key",
+    "private_key", "insecure_dev_key"}``; the genesis lists its public key as
+    ``simulator_key``."""
+    p = Path(path)
+    data = {
+        "role": SIMULATOR_ROLE,
+        "public_key": public_key(seed).hex(),
+        "private_key": seed.hex(),
+        "insecure_dev_key": insecure_dev_key,
+    }
+    p.touch(mode=0o600)
+    p.chmod(0o600)
+    p.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+
+
+def load_simulator_key_file(path: str | Path) -> bytes:
+    """The seed in the simulator's key file; ``KeyFileError`` with a one-line message."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise KeyFileError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except (ValueError, RecursionError):
+        raise KeyFileError(f"{path}: not valid JSON") from None
+    if not isinstance(data, dict) or data.get("role") != SIMULATOR_ROLE:
+        raise KeyFileError(f"{path}: not a simulator key file (role must be 'simulator')")
+    try:
+        pub = bytes.fromhex(str(data["public_key"]))
+        seed = bytes.fromhex(str(data["private_key"]))
+    except KeyError as exc:
+        raise KeyFileError(f"{path}: missing field {exc}") from exc
+    except ValueError as exc:
+        raise KeyFileError(f"{path}: keys must be hex strings") from exc
+    if len(pub) != PUBLIC_KEY_SIZE or len(seed) != SEED_SIZE:
+        raise KeyFileError(f"{path}: keys must be 32 bytes (64 hex digits)")
+    if public_key(seed) != pub:
+        raise KeyFileError(f"{path}: public_key does not match private_key")
+    return seed
 
 
 def load_key_file(path: str | Path) -> KeyFile:

@@ -65,6 +65,16 @@ class InvalidSignature(NodeError):
     """An Ed25519 signature does not verify."""
 
 
+class Unauthenticated(NodeError):
+    """A message that must be sealed by the simulator's key (``node.sealed``) is not:
+    ``reason`` is ``unsigned``, ``unknown_signer`` or ``bad_signature``."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
 class InvalidTransaction(NodeError):
     """A transaction refused by the ledger; ``reason`` is a short code from ``TX_REASONS``."""
 

@@ -9,7 +9,11 @@ JSON file::
      "contract_params": {...ContractParams fields...}, "block_period_s": 5.0,
      "signer_limit": 2, "out_of_turn_delay_s": 1.0, "max_block_txs": 256,
      "max_tx_bytes": 4096, "max_block_bytes": 1048576, "genesis_time": 0.0,
-     "max_future_drift_s": 2.0}
+     "max_future_drift_s": 2.0, "simulator_key": "<hex>"}
+
+``simulator_key``: the Ed25519 public key that seals what nodes act on from their sensors and
+the swarm (clock, proximity, control, sensor, keyframe log: ``node.sealed``). A genesis without
+one (version 1 encoding) still verifies chains, but no node runs on it.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from node.keys import SWARM_PATTERN
 
 MAGIC_GENESIS = 0x47  # "G"
 GENESIS_VERSION = 2
+"""Version 2 appends the simulator key; a genesis without one encodes as version 1."""
 MAX_SWARM_LENGTH = 64
 MAX_AUTHORITIES = 1024
 MAX_TIME_S = 1e12
@@ -60,6 +65,7 @@ class Genesis:
     max_block_bytes: int = 1 << 20
     genesis_time: float = 0.0
     max_future_drift_s: float = 2.0
+    simulator_key: bytes | None = None
 
     def __post_init__(self) -> None:
         auths = tuple(sorted((int(r), bytes(k)) for r, k in self.authorities))
@@ -102,6 +108,11 @@ class Genesis:
                 raise GenesisError(f"{name} must be a positive 32-bit integer")
         if self.max_block_bytes < self.max_tx_bytes:
             raise GenesisError("max_block_bytes must be >= max_tx_bytes")
+        if self.simulator_key is not None:
+            if not isinstance(self.simulator_key, bytes) or len(self.simulator_key) != 32:
+                raise GenesisError("simulator_key must be 32 bytes")
+            if self.simulator_key in {k for _, k in auths}:
+                raise GenesisError("simulator_key must differ from every authority's key")
 
     # -- derived values ------------------------------------------------------------------------
 
@@ -168,9 +179,10 @@ class Genesis:
         odometry_variance_ceiling f64, odometry_max_condition f64); block_period_s f64;
         signer_limit u16;
         out_of_turn_delay_s f64; max_block_txs u32; max_tx_bytes u32; max_block_bytes u32;
-        genesis_time f64; max_future_drift_s f64.
+        genesis_time f64; max_future_drift_s f64; then, in version 2 only, simulator_key 32.
         """
-        w = Writer().u8(MAGIC_GENESIS).u8(GENESIS_VERSION)
+        version = 1 if self.simulator_key is None else GENESIS_VERSION
+        w = Writer().u8(MAGIC_GENESIS).u8(version)
         w.str_(self.swarm, 4 * MAX_SWARM_LENGTH).u16(self.n)
         for robot, key in self.authorities:
             w.u16(robot).fixed(key, crypto.PUBLIC_KEY_SIZE)
@@ -187,6 +199,8 @@ class Genesis:
         w.f64(float(self.out_of_turn_delay_s))
         w.u32(self.max_block_txs).u32(self.max_tx_bytes).u32(self.max_block_bytes)
         w.f64(float(self.genesis_time)).f64(float(self.max_future_drift_s))
+        if self.simulator_key is not None:
+            w.fixed(self.simulator_key, crypto.PUBLIC_KEY_SIZE)
         return w.getvalue()
 
     @cached_property
@@ -198,7 +212,7 @@ class Genesis:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
-        return {
+        out: dict[str, Any] = {
             "swarm": self.swarm,
             "authorities": [{"robot": r, "public_key": k.hex()} for r, k in self.authorities],
             "contract_params": self.contract_params.to_dict(),
@@ -211,6 +225,9 @@ class Genesis:
             "genesis_time": self.genesis_time,
             "max_future_drift_s": self.max_future_drift_s,
         }
+        if self.simulator_key is not None:
+            out["simulator_key"] = self.simulator_key.hex()
+        return out
 
     @classmethod
     def from_dict(cls, data: Any) -> Genesis:
@@ -241,6 +258,11 @@ class Genesis:
             auths.append((robot, key))
         kwargs: dict[str, Any] = {k: v for k, v in data.items() if k not in ("authorities",)}
         kwargs["authorities"] = tuple(auths)
+        if "simulator_key" in kwargs:
+            try:
+                kwargs["simulator_key"] = bytes.fromhex(str(kwargs["simulator_key"]))
+            except ValueError as exc:
+                raise GenesisError("simulator_key must be hex") from exc
         try:
             kwargs["contract_params"] = ContractParams.from_dict(data.get("contract_params") or {})
         except ContractError as exc:
@@ -289,8 +311,10 @@ def save_genesis(path: str | Path, genesis: Genesis) -> None:
 
 
 def make_dev_genesis(n_robots: int, swarm: str = "dev", **overrides: Any) -> Genesis:
-    """Genesis of robots ``0..n_robots-1`` with INSECURE ``crypto.dev_key`` identities."""
+    """Genesis of robots ``0..n_robots-1`` with INSECURE ``crypto.dev_key`` identities and the
+    INSECURE ``crypto.dev_simulator_key`` as its simulator key (unless overridden)."""
     auths = tuple((r, crypto.public_key(crypto.dev_key(r))) for r in range(n_robots))
+    overrides.setdefault("simulator_key", crypto.public_key(crypto.dev_simulator_key()))
     return Genesis(swarm=swarm, authorities=auths, **overrides)
 
 

@@ -35,8 +35,17 @@ from node.errors import DecodeError
 WIRE_VERSION = 1
 DEFAULT_MAX_SIZE = 65536
 MAX_EDGES = 4096
-MAX_DELAY_S = 3600.0
+MAX_DELAY_S = 60.0
+"""Longest ``delay`` fault a proximity graph may carry (simulated seconds): beyond a minute a
+held peer message is no longer a delay but a partition, which the graph says with its edges."""
 MAX_ROBOTS_IN_STATES = 1024
+MAX_TIME_S = float(2**32)
+"""Latest simulated time any message may carry (about 136 years): every time a node derives
+from a message (block timestamps in u64 milliseconds, schedules) stays in range."""
+SEAL_FIELDS = ("signer", "sig")
+"""The fields ``node.sealed`` appends to a message signed by the simulator (readers that do not
+act on a message, e.g. the recorder and the evaluation, strip them; nodes verify them)."""
+CONTROL_COMMANDS = ("finish",)
 
 RobotState = tuple[int, float, float, float]
 """``(robot, x, y, theta)``: a robot's ground-truth pose in the world frame."""
@@ -70,8 +79,8 @@ def _float_value(value: object, key: str) -> float:
 
 def _time(data: dict[str, Any], key: str = "t") -> float:
     value = _float_value(data[key], key)
-    if value < 0:
-        raise DecodeError(f"{key} must be >= 0")
+    if not 0 <= value <= MAX_TIME_S:
+        raise DecodeError(f"{key} must be in [0, {MAX_TIME_S:g}] s")
     return value
 
 
@@ -434,6 +443,30 @@ class RobotStates:
         return cls(_time(d), tuple(poses))
 
 
+@dataclass(frozen=True, slots=True)
+class ControlCommand:
+    """A command to every node of the swarm from the simulator's key (the launcher holds it):
+    ``finish`` ends the run at simulated time ``t`` after ``wall_s`` wall seconds."""
+
+    TYPE: ClassVar[str] = "control"
+    command: str
+    t: float
+    wall_s: float
+
+    def to_json(self) -> dict[str, Any]:
+        """Return the JSON object of the fields."""
+        return {"command": self.command, "t": self.t, "wall_s": self.wall_s}
+
+    @classmethod
+    def from_json(cls, data: Any) -> ControlCommand:
+        """Parse and validate; raise ``DecodeError``."""
+        d = _fields(data, cls.TYPE, ("command", "t", "wall_s"))
+        command = d["command"]
+        if command not in CONTROL_COMMANDS:
+            raise DecodeError(f"command must be one of {', '.join(CONTROL_COMMANDS)}")
+        return cls(command, _time(d), _time(d, "wall_s"))
+
+
 Message = (
     ClockTick
     | ProximityGraph
@@ -442,6 +475,7 @@ Message = (
     | LoopClosureMeasurement
     | GroundTruth
     | RobotStates
+    | ControlCommand
 )
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
@@ -454,6 +488,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         LoopClosureMeasurement,
         GroundTruth,
         RobotStates,
+        ControlCommand,
     )
 }
 
@@ -495,7 +530,10 @@ def _reject_constant(name: str) -> Any:
 
 
 def decode_message(data: bytes, max_size: int = DEFAULT_MAX_SIZE) -> Message:
-    """Parse and validate a wire message; raise ``DecodeError`` with a one-line reason."""
+    """Parse and validate a wire message; raise ``DecodeError`` with a one-line reason.
+
+    The seal of a message signed by the simulator (``SEAL_FIELDS``) is ignored here: nodes
+    never act on this, they call ``node.sealed.open_sealed``, which verifies it."""
     if not isinstance(data, (bytes, bytearray)):
         raise DecodeError("a message must be bytes")
     if len(data) > max_size:
@@ -510,6 +548,8 @@ def decode_message(data: bytes, max_size: int = DEFAULT_MAX_SIZE) -> Message:
         raise DecodeError("a message must be a JSON object")
     kind = obj.pop("type", None)
     version = obj.pop("v", None)
+    for name in SEAL_FIELDS:  # a sealed message's signature: node.sealed verifies it
+        obj.pop(name, None)
     if not isinstance(kind, str) or kind not in MESSAGE_TYPES:
         raise DecodeError(f"unknown message type {kind!r:.40}")
     if not _is_int(version) or version != WIRE_VERSION:

@@ -5,7 +5,8 @@ process). The node falls back to bridging the gap when nobody answers (``NodeRun
 
 Request: ``{"from": K}`` (UTF-8 JSON, ``node.messages.encode_keyframe_request``). Replies: the
 robot's ``KeyframeMsg``s from keyframe ``K`` on, in order, at most ``MAX_REPLY_KEYFRAMES`` per
-request and none stamped after ``now``.
+request and none stamped after ``now``, each sealed with the simulator's key for the queried
+key (``node.sealed``): a node takes its own odometry from nobody else.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Protocol
 from node.errors import DecodeError
 from node.keys import Keys
 from node.messages import KeyframeMsg, decode_keyframe_request, encode_message
+from node.sealed import Sealer
 from node.transport.base import IncomingQuery, Transport
 
 log = logging.getLogger("bftslam.simulator")
@@ -44,7 +46,11 @@ class HasKeyframeLog(Protocol):
 
 
 def serve_keyframe_log(
-    transport: Transport, keys: Keys, sim: HasKeyframeLog, now: Callable[[], float]
+    transport: Transport,
+    keys: Keys,
+    sim: HasKeyframeLog,
+    now: Callable[[], float],
+    sealer: Sealer,
 ) -> None:
     """Answer ``robot/<id>/keyframes`` from ``sim.keyframe_log`` (``simulator.keyframe_log``):
     a restarted node fetches the keyframes its sensor published while it was down."""
@@ -55,8 +61,9 @@ def serve_keyframe_log(
             if parsed is None or parsed[0] is None or parsed[1] != "keyframes":
                 return
             first = decode_keyframe_request(query.payload)
+            key = keys.robot(parsed[0], "keyframes")
             for payload in answer(sim.keyframe_log.get(parsed[0], ()), first, now()):
-                query.reply(payload)
+                query.reply(sealer.seal_body(key, payload))
         except DecodeError as exc:
             log.warning("keyframe request on %s refused: %s", query.key, exc)
         finally:

@@ -1,5 +1,5 @@
-"""Where each simulator message goes in the key space (shared by the Zenoh service and the
-in-memory runner, so both publish exactly the same stream)."""
+"""Where each simulator message goes in the key space, sealed with the simulator's key (shared
+by the Zenoh service and the in-memory runner, so both publish exactly the same stream)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from node.messages import (
     RobotStates,
     SceneObservation,
 )
+from node.sealed import Sealer
 
 
 def key_for(keys: Keys, msg: Message) -> str:
@@ -33,3 +34,10 @@ def key_for(keys: Keys, msg: Message) -> str:
     if isinstance(msg, LoopClosureMeasurement):
         return keys.robot(msg.sender, "sensor")
     raise TypeError(f"no key for {type(msg).__name__}")
+
+
+def sealed(keys: Keys, sealer: Sealer, msg: Message) -> tuple[str, bytes]:
+    """``(key, payload)`` of ``msg``: its key (``key_for``) and its wire form sealed for that
+    key (``node.sealed``)."""
+    key = key_for(keys, msg)
+    return key, sealer.seal(key, msg)

@@ -33,7 +33,16 @@ def register(subparsers: Any) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--keys", nargs="+", metavar="KEY.json", help="authority key files")
     src.add_argument("--robots", type=int, metavar="N", help="N robots with INSECURE dev keys")
-    p.add_argument("--keys-dir", help="with --robots: where to write the dev key files")
+    p.add_argument(
+        "--keys-dir",
+        help="with --robots: where to write the dev key files (robot-N.json, simulator.json)",
+    )
+    p.add_argument(
+        "--simulator-key",
+        metavar="FILE",
+        help="the simulator's key file (role simulator): its public key seals the clock, "
+        "sensors and control nodes act on (required with --keys; --robots: the dev key)",
+    )
     p.add_argument("--swarm", default="dev", help="swarm id (default: dev)")
     p.add_argument(
         "--block-period",
@@ -92,6 +101,12 @@ def run(args: argparse.Namespace) -> int:
     """Build, validate and write the genesis; print its hash."""
     params = _contract_params(args)
     authorities: list[tuple[int, bytes]] = []
+    simulator_key: bytes | None = None
+    if args.simulator_key is not None:
+        try:
+            simulator_key = crypto.public_key(crypto.load_simulator_key_file(args.simulator_key))
+        except KeyFileError as exc:
+            raise CliError(str(exc)) from exc
     if args.robots is not None:
         if not 1 <= args.robots <= 1024:
             raise CliError(f"--robots must be in 1..1024, got {args.robots}")
@@ -111,6 +126,15 @@ def run(args: argparse.Namespace) -> int:
                     crypto.save_key_file(path, key)
                 except OSError as exc:
                     raise CliError(f"{path}: cannot write: {exc.strerror or exc}") from exc
+        if simulator_key is None:
+            seed = crypto.dev_simulator_key()
+            simulator_key = crypto.public_key(seed)
+            if keys_dir is not None:
+                path = keys_dir / "simulator.json"
+                try:
+                    crypto.save_simulator_key_file(path, seed, insecure_dev_key=True)
+                except OSError as exc:
+                    raise CliError(f"{path}: cannot write: {exc.strerror or exc}") from exc
         print(
             "warning: INSECURE dev keys (derivable by anyone); for tests and simulations only",
             file=sys.stderr,
@@ -124,6 +148,8 @@ def run(args: argparse.Namespace) -> int:
             except KeyFileError as exc:
                 raise CliError(str(exc)) from exc
             authorities.append((key.robot, key.public_key))
+        if simulator_key is None:
+            raise CliError("--keys needs --simulator-key FILE (the simulator's key file)")
     try:
         genesis = Genesis(
             swarm=args.swarm,
@@ -133,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
             signer_limit=args.signer_limit,
             out_of_turn_delay_s=args.out_of_turn_delay,
             genesis_time=args.genesis_time,
+            simulator_key=simulator_key,
         )
     except GenesisError as exc:
         raise CliError(f"genesis: {exc}") from exc

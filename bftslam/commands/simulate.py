@@ -22,15 +22,17 @@ from typing import Any
 from bftslam.commands.zenoh_flags import add_zenoh_flags, open_transport
 from bftslam.errors import CliError, RunFailure
 from bftslam.shutdown import stop_on_signals
+from node.crypto import load_simulator_key_file, public_key
 from node.documents import RunInfo
-from node.errors import DecodeError
+from node.errors import DecodeError, GenesisError, KeyFileError
+from node.genesis import load_genesis
 from node.keys import Keys
-from node.messages import encode_message
+from node.sealed import Sealer
 from node.transport.zenoh_adapter import ZenohTransport
 from simulator.errors import ScenarioError
 from simulator.faults import FaultSchedule, load_faults
 from simulator.keyframe_log import serve_keyframe_log
-from simulator.publishing import key_for
+from simulator.publishing import sealed
 from simulator.scenario import Scenario, load_scenario
 from simulator.simulation import Simulation
 from simulator.tiling import LAYOUTS, laid_out
@@ -46,6 +48,17 @@ def register(subparsers: Any) -> None:
         "--wait-for-nodes and --run-info.",
     )
     p.add_argument("--swarm", required=True, help="swarm id (the genesis's)")
+    p.add_argument(
+        "--genesis",
+        metavar="FILE",
+        help="the swarm's genesis JSON (its hash is the chain id every message is sealed for)",
+    )
+    p.add_argument(
+        "--key",
+        metavar="FILE",
+        help="the simulator's key file (its public key is the genesis's simulator_key); "
+        "--genesis and --key are required: nodes act only on what this key seals",
+    )
     p.add_argument(
         "--scenario",
         default="thesis",
@@ -129,6 +142,23 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         raise CliError(str(exc)) from exc
 
 
+def sealer_from_args(args: argparse.Namespace) -> Sealer:
+    """The sealer of ``--key`` for ``--genesis``; one-line ``CliError`` when the files are bad,
+    name another swarm, or the key is not the genesis's ``simulator_key``."""
+    if args.genesis is None or args.key is None:
+        raise CliError("simulate needs --genesis FILE and --key FILE (the simulator's key)")
+    try:
+        genesis = load_genesis(args.genesis)
+        seed = load_simulator_key_file(args.key)
+    except (GenesisError, KeyFileError) as exc:
+        raise CliError(str(exc)) from exc
+    if genesis.swarm != args.swarm:
+        raise CliError(f"{args.genesis}: genesis of swarm {genesis.swarm!r}, not {args.swarm!r}")
+    if genesis.simulator_key != public_key(seed):
+        raise CliError(f"{args.key}: not the simulator_key of {args.genesis}")
+    return Sealer(seed, genesis.genesis_hash)
+
+
 def read_run_info(path: str) -> dict[str, Any]:
     """The JSON object of ``--run-info``; one-line ``CliError`` when it is not one."""
     try:
@@ -197,6 +227,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     faults = faults_from_args(args, scenario)
     info = read_run_info(args.run_info) if args.run_info is not None else None
+    sealer = sealer_from_args(args)
     keys = Keys(args.swarm)
     end = float("inf") if args.forever else scenario.duration_s
     with stop_on_signals() as stop, open_transport(args) as transport:
@@ -205,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
         if info is not None:
             publish_run_info(transport, keys, info, scenario, args)
         sim = Simulation(scenario, seed=args.seed, faults=faults, link_faults=True)
-        serve_keyframe_log(transport, keys, sim, lambda: sim.t)
+        serve_keyframe_log(transport, keys, sim, lambda: sim.t, sealer)
         start = time.monotonic()
         while sim.t < end and not stop.is_set():
             if args.speed > 0:
@@ -213,5 +244,5 @@ def run(args: argparse.Namespace) -> int:
                 if lag > 0 and stop.wait(lag):
                     break
             for msg in sim.step():
-                transport.publish(key_for(keys, msg), encode_message(msg))
+                transport.publish(*sealed(keys, sealer, msg))
     return 0

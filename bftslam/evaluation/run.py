@@ -108,6 +108,8 @@ def _parse_message(record: dict[str, Any]) -> messages.Message:
     body = dict(record)
     kind = body.pop("type", None)
     body.pop("v", None)
+    for name in messages.SEAL_FIELDS:  # the simulator's seal: evaluation reads, never acts
+        body.pop(name, None)
     cls = messages.MESSAGE_TYPES.get(kind) if isinstance(kind, str) else None
     if cls is None:
         raise DecodeError(f"unknown message type {kind!r:.40}")

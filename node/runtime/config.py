@@ -53,6 +53,9 @@ class NodeConfig:
     posegraph_interval_s: float = 5.0
     relay_cooldown_s: float = 10.0
     max_mempool_push: int = 256
+    max_clock_step_s: float = 600.0
+    """Largest forward jump of the clock accepted after the first tick (simulated seconds): a
+    far-future tick, even a sealed one, is dropped and the next honest tick goes on."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

@@ -12,16 +12,18 @@ from __future__ import annotations
 import logging
 from collections import Counter
 
+from node.errors import NodeError
 from node.genesis import Genesis
 from node.keys import Keys
 from node.ledger import Ledger
 from node.runtime.actions import Action, Publish, Request
 from node.runtime.config import NodeConfig
 from node.runtime.ports import NodeStore
+from node.sealed import SealVerifier
 
 log = logging.getLogger("bftslam.node")
 
-ROUTINE_DROPS = frozenset({"out_of_range", "tx:replay"})
+ROUTINE_DROPS = frozenset({"out_of_range", "tx:replay", "sensor:duplicate"})
 """Drops that gossip produces all the time (counted, logged only at debug level)."""
 
 
@@ -40,6 +42,14 @@ class NodeContext:
         self.robot = config.robot
         self.genesis = genesis
         self.keys = Keys(genesis.swarm)
+        if genesis.simulator_key is None:
+            raise NodeError(
+                f"the genesis of swarm {genesis.swarm} lists no simulator_key: a node cannot "
+                "authenticate its clock, sensors and control"
+            )
+        self.sealed = SealVerifier(genesis.genesis_hash, genesis.simulator_key)
+        """Opens what the simulator sealed (``node.sealed``): clock, proximity, control,
+        sensor, keyframe log."""
         self.seed = seed
         self.store = store
         self.ledger = ledger

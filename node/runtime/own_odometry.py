@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from contracts.se2 import Pose2, se2_between, se2_compose, se2_exp, se2_inverse, se2_log
 from node.errors import DecodeError, StoreCorrupted
 from node.mapping.pose_graph import PoseGraph
-from node.messages import KeyframeMsg, decode_message, encode_keyframe_request
+from node.messages import KeyframeMsg, Message, encode_keyframe_request
 from node.runtime.context import NodeContext
 from node.runtime.ports import NodeStore
 from node.runtime.pose_graph_relay import PoseGraphRelay
@@ -97,14 +97,9 @@ class OwnOdometry:
         ctx.request(key, encode_keyframe_request(first), KEYFRAME_LOG_TAG)
         ctx.counters["keyframe_requests"] += 1
 
-    def handle_logged_keyframe(self, payload: bytes) -> None:
-        """One reply of the keyframe log."""
+    def handle_logged_keyframe(self, msg: Message) -> None:
+        """One reply of the keyframe log, its seal verified (``NodeRuntime``)."""
         ctx = self._ctx
-        try:
-            msg = decode_message(payload)
-        except DecodeError as exc:
-            ctx.drop("keyframes:decode", str(exc))
-            return
         if not isinstance(msg, KeyframeMsg) or msg.robot != ctx.robot:
             ctx.drop("keyframes:unexpected")
             return

@@ -43,6 +43,8 @@ BACKLOG_VERDICTS = ("nonce_too_far", "sender_quota", "mempool_full")
 """Mempool verdicts on our own transactions that mean "not yet": they wait in the backlog."""
 MAX_BACKLOG = 100_000
 """Own transactions kept waiting at most (a day of a robot's measurements)."""
+MAX_MEASURED = 65_536
+"""Measurements remembered to refuse a replayed one (forgotten all at once beyond that)."""
 
 
 class OwnBacklog:
@@ -129,6 +131,7 @@ class Proposer:
         config = ctx.config
         self.rng = np.random.default_rng([config.seed, config.robot])
         self.attack_memory: dict[str, Any] = {}  # the attack's scratch state (node.attacks)
+        self._measured: set[tuple[object, ...]] = set()  # edge keys proposed this process
         self.nonce = ctx.ledger.state.next_nonce(ctx.robot)
         self._reported = 0
         """Entries of ``ledger.equivocations`` already considered for evidence."""
@@ -149,10 +152,17 @@ class Proposer:
             ctx.drop("sensor:not_our_measurement")
             return
         proposal = msg.to_proposal()
+        edge = proposal.edge_key
+        if edge in self._measured:
+            ctx.drop("sensor:duplicate")  # a replayed measurement must not burn our stake
+            return
         if ctx.config.attack is not None:
             proposal = ctx.config.attack.distort(proposal, self.attack_context())
         self.commit_odometry(full_only=False)  # our keyframes before the closure naming one
         self.propose(proposal)
+        if len(self._measured) >= MAX_MEASURED:
+            self._measured.clear()
+        self._measured.add(edge)  # only once proposed: a failed write lets the sensor retry
 
     def commit_odometry(self, full_only: bool = True) -> None:
         """Commit our new contiguous keyframe increments (``COMMIT_ODOMETRY``, up to

@@ -60,7 +60,7 @@ class Proximity:
         if not (self.delay_s > 0 or self.held):
             return False
         ctx = self._ctx
-        if self.held.hold(ctx.now, self.delay_s, delivery):
+        if self.held.hold(ctx.now, delivery):
             ctx.counters["ingress_delayed"] += 1
         else:
             ctx.drop("ingress_delay_overflow")
@@ -68,4 +68,4 @@ class Proximity:
 
     def due(self) -> list[tuple[Any, ...]]:
         """The held deliveries due at the context's ``now``, in arrival order (removed)."""
-        return self.held.due(self._ctx.now)
+        return self.held.due(self._ctx.now, self.delay_s)

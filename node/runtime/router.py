@@ -15,6 +15,14 @@ Inputs::
 
 Outputs: ``drain()`` returns the queued ``Publish``, ``Request`` and ``Listen`` actions.
 
+Authentication: what the simulator plays (``clock``, ``proximity``, ``control``, our ``sensor``,
+replies of our keyframe log) is opened with ``NodeContext.sealed`` (``node.sealed``): anything
+unsigned, signed by another key or badly signed is dropped and counted as
+``dropped:auth:<topic>:<reason>``. Peers' gossip carries its own signatures (transactions,
+blocks, chunks), checked where it is handled. Ranges are validated at this edge: a clock tick
+must move forward by at most ``NodeConfig.max_clock_step_s`` after the first; a proximity graph
+older than the latest is stale.
+
 Routing: swarm topics (``clock``, ``proximity``, ``control``) are handled here; our own
 ``sensor`` goes to ``OwnOdometry`` (keyframes) and ``Proposer`` (measurements); a peer's
 ``tx``/``block``/``head`` to ``ChainGossip`` and its ``posegraph`` chunks to
@@ -38,13 +46,14 @@ from typing import Any
 
 from contracts import LoopClosureProposal
 from node import crypto
-from node.errors import DecodeError, NodeError
+from node.errors import DecodeError, NodeError, Unauthenticated
 from node.genesis import Genesis
 from node.ledger import Ledger
 from node.mapping.estimate import MapEstimate
 from node.mapping.pose_graph import LoopClosureEdge, PoseGraph
 from node.messages import (
     ClockTick,
+    ControlCommand,
     KeyframeMsg,
     LoopClosureMeasurement,
     Message,
@@ -73,7 +82,7 @@ MAX_JSON_BYTES = 1 << 16
 
 
 def decode_broadcast(payload: bytes) -> Message:
-    """``decode_message`` for swarm-wide broadcasts (clock, proximity), memoised on the bytes.
+    """``decode_message`` of a verified broadcast body (clock, proximity), memoised on the bytes.
 
     Every node of a process (the in-process swarm, or a host running several nodes) receives the
     same tick; messages are frozen, so one decoding serves them all. Errors are not memoised.
@@ -116,6 +125,7 @@ class NodeRuntime:
         self.config, self.robot, self.genesis, self.keys = config, ctx.robot, genesis, ctx.keys
         self.ledger, self.counters = ledger, ctx.counters
         self.clock_seen = False
+        self.proximity_t = -1.0  # time of the latest proximity graph taken
         self.pose_graph = PoseGraph()
         self.pose_graph.add_robot(config.robot)
         self.proximity = Proximity(ctx)
@@ -218,15 +228,17 @@ class NodeRuntime:
         source, topic = parsed
         try:
             if source is None:
-                self._handle_swarm(topic, payload)
+                self._handle_swarm(key, topic, payload)
             elif source == ctx.robot:
                 if topic == "sensor":
-                    self._handle_sensor(payload)
+                    self._handle_sensor(key, payload)
                 # our own gossip echoed back: nothing to do
             elif not self.proximity.in_range(source):
                 ctx.drop("out_of_range")
             elif not self.proximity.held_back(("sample", source, topic, payload)):
                 self._handle_peer(source, topic, payload)
+        except Unauthenticated as exc:
+            ctx.drop(f"auth:{topic}:{exc.reason}", exc.detail)
         except DecodeError as exc:
             ctx.drop(f"decode:{topic}", str(exc))
 
@@ -309,7 +321,17 @@ class NodeRuntime:
     def _handle_reply(self, tag: str, payload: bytes) -> None:
         kind, _, peer_text = tag.partition(":")
         if kind == "keyframes":
-            self.odometry.handle_logged_keyframe(payload)
+            ctx = self.ctx
+            key = ctx.keys.robot(ctx.robot, "keyframes")
+            try:
+                msg = ctx.sealed.open(key, payload)
+            except Unauthenticated as exc:
+                ctx.drop(f"auth:keyframes:{exc.reason}", exc.detail)
+                return
+            except DecodeError as exc:
+                ctx.drop("keyframes:decode", str(exc))
+                return
+            self.odometry.handle_logged_keyframe(msg)
             return
         if kind != SYNC_TAG or not peer_text.isdigit():
             self.ctx.drop("reply:unknown_tag")
@@ -339,15 +361,22 @@ class NodeRuntime:
             else:
                 self._handle_reply_done(delivery[1])
 
-    def _handle_swarm(self, topic: str, payload: bytes) -> None:
+    def _handle_swarm(self, key: str, topic: str, payload: bytes) -> None:
+        """A swarm topic: the simulator's seal is checked first (``Unauthenticated``)."""
         ctx = self.ctx
+        if topic not in ("clock", "proximity", "control"):
+            return  # run / groundtruth are not for nodes
+        body = ctx.sealed.body(key, payload)
         if topic == "clock":
-            msg = decode_broadcast(payload)
+            msg = decode_broadcast(body)
             if not isinstance(msg, ClockTick):
                 ctx.drop("decode:clock", "not a clock tick")
                 return
             if msg.t < ctx.now:
                 ctx.drop("clock_backwards")
+                return
+            if self.clock_seen and msg.t - ctx.now > ctx.config.max_clock_step_s:
+                ctx.drop("clock_jump", f"from {ctx.now:.1f} s to {msg.t:.6g} s")
                 return
             ctx.now = msg.t
             self.clock_seen = True
@@ -357,14 +386,22 @@ class NodeRuntime:
                 self._meet_arrived()
             self._tick()
         elif topic == "proximity":
-            msg = decode_broadcast(payload)
+            msg = decode_broadcast(body)
             if not isinstance(msg, ProximityGraph):
                 ctx.drop("decode:proximity", "not a proximity graph")
                 return
+            if msg.t < self.proximity_t:
+                ctx.drop("proximity_stale")
+                return
+            self.proximity_t = msg.t
             self._arrived.update(self.proximity.update(msg))
-        elif topic == "control":
-            self._handle_control(payload)
-        # run / groundtruth are not for nodes
+        else:
+            msg = decode_message(body, MAX_JSON_BYTES)
+            if not isinstance(msg, ControlCommand):
+                ctx.drop("decode:control", "not a control command")
+                return
+            if msg.command == "finish":
+                self.finish()
 
     def _meet_arrived(self) -> None:
         """The rendezvous exchange with the peers that came into range since the last tick
@@ -375,23 +412,8 @@ class NodeRuntime:
             if peer in self.proximity.neighbours:
                 self.chain.on_rendezvous(peer)
 
-    def _handle_control(self, payload: bytes) -> None:
-        ctx = self.ctx
-        if len(payload) > MAX_JSON_BYTES:
-            ctx.drop("decode:control", "oversized")
-            return
-        try:
-            data = json.loads(payload)
-        except (ValueError, RecursionError):  # bad UTF-8 or JSON, huge integers, deep nesting
-            ctx.drop("decode:control", "invalid JSON")
-            return
-        if isinstance(data, dict) and data.get("command") == "finish":
-            self.finish()
-        else:
-            ctx.drop("decode:control", "unknown command")
-
-    def _handle_sensor(self, payload: bytes) -> None:
-        msg = decode_message(payload)
+    def _handle_sensor(self, key: str, payload: bytes) -> None:
+        msg = self.ctx.sealed.open(key, payload)
         if isinstance(msg, KeyframeMsg):
             self.odometry.on_keyframe(msg)
         elif isinstance(msg, LoopClosureMeasurement):

@@ -32,7 +32,7 @@ PURE = [
         ROOT / "node" / f"{name}.py"
         for name in (
             "attacks", "block", "codec", "consensus", "crypto", "genesis", "ingress", "keys",
-            "ledger", "messages", "state", "transaction", "wire",
+            "ledger", "messages", "sealed", "state", "transaction", "wire",
         )
     ),
     *sorted((ROOT / "node" / "runtime").glob("*.py")),

@@ -24,9 +24,10 @@ from node.attacks import parse_attack
 from node.genesis import Genesis, make_dev_genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
-from node.messages import ClockTick, LoopClosureMeasurement, ProximityGraph, encode_message
+from node.messages import ClockTick, LoopClosureMeasurement, ProximityGraph
 from node.runtime import NodeConfig, NodeRuntime
 from node.transport.memory import MemoryBus
+from tests.sealing import seal
 
 SWARM = "atk"
 COV = (0.0025, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 0.0001)
@@ -117,7 +118,7 @@ class Swarm:
     # -- driving ---------------------------------------------------------------------------------
 
     def publish(self, key: str, msg: ClockTick | ProximityGraph | LoopClosureMeasurement) -> None:
-        self.publisher.publish(key, encode_message(msg))
+        self.publisher.publish(key, seal(self.genesis, key, msg))
         self.bus.deliver()
 
     def tick(self) -> None:

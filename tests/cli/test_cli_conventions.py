@@ -34,7 +34,7 @@ TREE = list(parsers(build_parser()))
 
 def test_the_walk_sees_every_command():
     names = {name for name, _, _ in TREE}
-    assert len(COMMAND_MODULES) == 13
+    assert len(COMMAND_MODULES) == 14
     assert {"bftslam swarm", "bftslam contract replay", "bftslam ledger verify"} <= names
     assert len(names) == 1 + len(COMMAND_MODULES) + 2  # + contract replay, ledger verify
 

@@ -121,11 +121,18 @@ def test_a_router_on_a_port_in_use_is_1() -> None:
     one_error_line(err, "cannot open zenoh session", str(port))
 
 
-def test_a_wait_that_times_out_is_1(router: str) -> None:
+def test_a_wait_that_times_out_is_1(router: str, tmp_path: Path) -> None:
     """``simulate --wait-for-nodes``: the router answers, but no node ever comes up."""
+    genesis, keys = tmp_path / "genesis.json", tmp_path / "keys"
+    made = bftslam(
+        *("genesis", "--robots", "3", "--swarm", "codes", "--out", str(genesis)),
+        *("--keys-dir", str(keys)),
+    )
+    assert made[0] == 0, made[2]
     start = time.monotonic()
     code, _, err = bftslam(
         *("simulate", "--swarm", "codes", "--wait-for-nodes", "1", "--speed", "0"),
+        *("--genesis", str(genesis), "--key", str(keys / "simulator.json")),
         *("--zenoh-mode", "client", "--connect", router),
     )
     assert code == 1, err

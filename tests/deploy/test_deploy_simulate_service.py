@@ -13,8 +13,10 @@ from pathlib import Path
 import pytest
 
 from bftslam.swarm import free_port
+from node.crypto import dev_simulator_key, public_key
+from node.genesis import load_genesis
 from node.keys import Keys
-from node.messages import decode_message
+from node.sealed import SealVerifier
 from tests.zenoh_loopback import open_client
 
 pytestmark = pytest.mark.integration
@@ -25,6 +27,7 @@ def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path:
     keys = Keys("svc")
     info = tmp_path / "run.json"
     info.write_text(json.dumps({"byzantine": [6, 7], "attack": "constant:9", "mode": "secured"}))
+    genesis, sim_key = dev_genesis(tmp_path)
     router = subprocess.Popen([sys.executable, "-m", "bftslam", "router", "--listen", endpoint])
     sim = None
     try:
@@ -33,8 +36,10 @@ def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path:
         runs: list[dict] = []
         clocked = threading.Event()
 
+        verifier = SealVerifier(load_genesis(genesis).genesis_hash, public_key(dev_simulator_key()))
+
         def on_clock(key: str, payload: bytes) -> None:
-            clock.append(decode_message(payload).t)
+            clock.append(verifier.open(key, payload).t)  # sealed by the simulator's key
             clocked.set()
 
         watcher.subscribe(keys.swarm_topic("clock"), on_clock)
@@ -42,6 +47,7 @@ def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path:
         sim = subprocess.Popen(
             [
                 sys.executable, "-m", "bftslam", "simulate", "--swarm", "svc",
+                "--genesis", str(genesis), "--key", str(sim_key),
                 "--duration", "2", "--speed", "50", "--forever", "--wait-for-nodes", "60",
                 "--run-info", str(info), "--zenoh-mode", "client", "--connect", endpoint,
             ],
@@ -73,6 +79,15 @@ def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path:
     assert run["type"] == "run" and run["swarm"] == "svc" and run["robots"] == 8
     assert run["byzantine"] == [6, 7] and run["attack"] == "constant:9"
     assert run["duration_s"] is None and run["speed"] == 50.0 and "wall_start" in run
+
+
+def dev_genesis(tmp_path: Path) -> tuple[Path, Path]:
+    """The genesis of swarm ``svc`` (8 robots, dev keys) and the simulator's key file."""
+    genesis = tmp_path / "genesis.json"
+    argv = ["genesis", "--robots", "8", "--swarm", "svc", "--out", str(genesis)]
+    argv += ["--keys-dir", str(tmp_path / "keys")]
+    subprocess.run([sys.executable, "-m", "bftslam", *argv], check=True, capture_output=True)
+    return genesis, tmp_path / "keys" / "simulator.json"
 
 
 def test_run_info_must_be_a_json_object(tmp_path: Path) -> None:

@@ -3,14 +3,15 @@ the simulator's proximity graph carries (``node.ingress``), in simulated time, i
 
 from node import crypto
 from node.genesis import make_dev_genesis
-from node.ingress import MAX_HELD, HeldDeliveries
+from node.ingress import MAX_HELD, MAX_HELD_BYTES, HeldDeliveries
 from node.keys import Keys
 from node.mapping.pgo import optimise
-from node.messages import ClockTick, ProximityGraph, encode_message
+from node.messages import ClockTick, ProximityGraph
 from node.runtime import NodeConfig, NodeRuntime, Publish
 from simulator.faults import FaultEvent, FaultSchedule
 from simulator.scenario import default_scenario
 from simulator.simulation import Simulation
+from tests.sealing import seal
 
 # Robot 0 may sign every block in turn or not, so it publishes one every few seconds.
 GENESIS = make_dev_genesis(2, swarm="t", signer_limit=1)
@@ -23,12 +24,14 @@ def node(robot):
 
 
 def clock(runtime, t):
-    runtime.handle(KEYS.swarm_topic("clock"), encode_message(ClockTick(t, 1.0)))
+    key = KEYS.swarm_topic("clock")
+    runtime.handle(key, seal(GENESIS, key, ClockTick(t, 1.0)))
 
 
 def proximity(runtime, t, delay_s):
     graph = ProximityGraph(t, ((0, 1),), delay_s)
-    runtime.handle(KEYS.swarm_topic("proximity"), encode_message(graph))
+    key = KEYS.swarm_topic("proximity")
+    runtime.handle(key, seal(GENESIS, key, graph))
 
 
 def blocks_published(runtime):
@@ -72,18 +75,38 @@ def test_peer_blocks_are_handled_delay_s_later_in_simulated_time():
 
 def test_lifting_the_delay_drains_what_is_held_in_order():
     held = HeldDeliveries()
-    assert held.hold(0.0, 5.0, ("a",)) and held.hold(1.0, 5.0, ("b",))
-    assert held.hold(2.0, 0.0, ("c",))  # delay lifted: still behind what is held
-    assert held.due(5.9) == [("a",)]
-    assert held.due(6.0) == [("b",), ("c",)]
-    assert not held and held.due(100.0) == []
+    assert held.hold(0.0, ("a",)) and held.hold(1.0, ("b",)) and held.hold(2.0, ("c",))
+    assert held.due(5.9, 5.0) == [("a",)]
+    assert held.due(6.0, 0.0) == [("b",), ("c",)]  # delay lifted: all of it, in order
+    assert not held and held.due(100.0, 5.0) == []
+
+
+def test_the_next_graph_supersedes_a_long_delay():
+    """A graph holding peer traffic for a minute does not hold it past the next graph's delay
+    (before: what was held under 3600 s stayed held for an hour)."""
+    receiver = node(1)
+    proximity(receiver, 0.0, 60.0)
+    receiver.handle(KEYS.robot(0, "head"), b"x")
+    assert len(receiver.proximity.held) == 1
+    proximity(receiver, 1.0, 0.5)
+    clock(receiver, 1.0)
+    assert len(receiver.proximity.held) == 0
+    assert receiver.counters["dropped:decode:head"] == 1  # handled, not held any longer
+    too_long = ProximityGraph(2.0, ((0, 1),), 60.0)
+    key = KEYS.swarm_topic("proximity")
+    payload = seal(GENESIS, key, too_long).replace(b'"delay_s":60.0', b'"delay_s":3600.0')
+    receiver.handle(key, payload)  # the seal no longer matches: refused before any parsing
+    assert receiver.ingress_delay_s == 0.5
 
 
 def test_a_full_hold_drops_and_counts():
     held = HeldDeliveries()
     for k in range(MAX_HELD):
-        assert held.hold(0.0, 1.0, (k,))
-    assert not held.hold(0.0, 1.0, ("one too many",))
+        assert held.hold(0.0, (k,))
+    assert not held.hold(0.0, ("one too many",))
+    big = HeldDeliveries()
+    assert big.hold(0.0, ("sample", 0, "block", b"x" * (MAX_HELD_BYTES - 10)))
+    assert not big.hold(0.0, ("sample", 0, "block", b"x" * 11))  # the byte bound
     receiver = node(1)
     proximity(receiver, 0.0, 1.0)
     receiver.proximity.held = held

@@ -7,19 +7,24 @@ from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
-from node.messages import ClockTick, LoopClosureMeasurement, ProximityGraph, encode_message
+from node.messages import ClockTick, LoopClosureMeasurement, Message, ProximityGraph
 from node.runtime import NodeConfig, NodeRuntime
 from node.store import BlockStore
+from tests.sealing import seal
 
 KEYS = Keys("b")
 COVARIANCE = (0.0025, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 1e-4)
+
+
+def send(runtime: NodeRuntime, key: str, msg: Message) -> None:
+    runtime.handle(key, seal(runtime.genesis, key, msg))
 
 
 def node(genesis, store=None):
     config = NodeConfig(robot=0, pgo_interval_s=1e9, pgo_on_finish=False)
     runtime = NodeRuntime(config, genesis, crypto.dev_key(0), store, optimiser=optimise)
     graph = ProximityGraph(0.0, ())
-    runtime.handle(KEYS.swarm_topic("proximity"), encode_message(graph))
+    send(runtime, KEYS.swarm_topic("proximity"), graph)
     return runtime
 
 
@@ -29,14 +34,14 @@ def measure(runtime, count):
             1.0, f"s{k}", 0, 1, 1, k + 1, (1.0, 0.0, 0.0), COVARIANCE,
             (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), f"d{k}",
         )  # fmt: skip
-        runtime.handle(KEYS.robot(0, "sensor"), encode_message(msg))
+        send(runtime, KEYS.robot(0, "sensor"), msg)
 
 
 def clock(runtime, until, step=1.0):
     t = runtime.now
     while t < until:
         t += step
-        runtime.handle(KEYS.swarm_topic("clock"), encode_message(ClockTick(t, 1.0)))
+        send(runtime, KEYS.swarm_topic("clock"), ClockTick(t, 1.0))
         runtime.drain()
 
 

@@ -25,6 +25,7 @@ from node.messages import (
 from node.runtime import NodeConfig, NodeRuntime, Request
 from simulator.keyframe_log import MAX_REPLY_KEYFRAMES, answer
 from tests.faults.test_faults_inprocess import run
+from tests.sealing import seal
 
 KILLED = 3
 FAULTS = [
@@ -84,7 +85,8 @@ def test_without_a_sensor_log_the_gap_is_bridged_from_the_dead_reckoning():
         poses.append(se2_compose(poses[-1], step))
     seen = [*range(1, 6), *range(20, 31)]  # keyframes 6..19 published while the node was down
     for k in seen:
-        node.handle(keys.robot(0, "sensor"), encode_message(keyframe(0, k, poses[k], step)))
+        sensor = keys.robot(0, "sensor")
+        node.handle(sensor, seal(genesis, sensor, keyframe(0, k, poses[k], step)))
     (request,) = [a for a in node.drain() if isinstance(a, Request)]
     assert request.key == keys.robot(0, "keyframes") and json.loads(request.payload) == {"from": 6}
     assert node.pose_graph.num_keyframes(0) == 6 and node.pose_graph.num_pending(0) == 11
@@ -102,18 +104,23 @@ def test_a_capped_log_reply_is_followed_by_a_request_for_the_rest():
     node = node_runtime(genesis)
     step = (0.5, 0.0, 0.0)
     pose = lambda k: (0.5 * k, 0.0, 0.0)  # noqa: E731
-    node.handle(keys.robot(0, "sensor"), encode_message(keyframe(0, 1, pose(1), step)))
-    node.handle(keys.robot(0, "sensor"), encode_message(keyframe(0, 9, pose(9), step)))
+    sensor, log = keys.robot(0, "sensor"), keys.robot(0, "keyframes")
+    node.handle(sensor, seal(genesis, sensor, keyframe(0, 1, pose(1), step)))
+    node.handle(sensor, seal(genesis, sensor, keyframe(0, 9, pose(9), step)))
     (first,) = [a for a in node.drain() if isinstance(a, Request)]
     for k in (2, 3, 4):  # the log gives part of the gap
-        node.handle_reply(first.tag, encode_message(keyframe(0, k, pose(k), step)))
+        node.handle_reply(first.tag, seal(genesis, log, keyframe(0, k, pose(k), step)))
     node.handle_reply(first.tag, b"not a keyframe")
+    # our own odometry from anyone but our sensor's log: refused, counted, nothing changed
+    node.handle_reply(first.tag, encode_message(keyframe(0, 5, pose(5), step)))
+    node.handle_reply(first.tag, seal(genesis, sensor, keyframe(0, 5, pose(5), step)))
     node.handle_reply_done(first.tag)
     (again,) = [a for a in node.drain() if isinstance(a, Request)]
     assert json.loads(again.payload) == {"from": 5}
-    assert node.counters["dropped:keyframes:decode"] == 1
+    assert node.counters["dropped:auth:keyframes:unsigned"] == 2
+    assert node.counters["dropped:auth:keyframes:bad_signature"] == 1  # sealed for another key
     for k in range(5, 9):
-        node.handle_reply(again.tag, encode_message(keyframe(0, k, pose(k), step)))
+        node.handle_reply(again.tag, seal(genesis, log, keyframe(0, k, pose(k), step)))
     node.handle_reply_done(again.tag)
     assert node.pose_graph.num_keyframes(0) == 10 and node.counters["keyframes_recovered"] == 7
     assert not [a for a in node.drain() if isinstance(a, Request)]

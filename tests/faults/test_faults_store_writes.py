@@ -17,10 +17,11 @@ from node.genesis import make_dev_genesis
 from node.keys import Keys
 from node.ledger import Ledger
 from node.mapping.pgo import optimise
-from node.messages import LoopClosureMeasurement, ProximityGraph, encode_message
+from node.messages import LoopClosureMeasurement, ProximityGraph
 from node.runtime import NodeConfig, NodeRuntime
 from node.runtime.actions import Publish
 from node.store import BlockStore
+from tests.sealing import seal
 
 KEYS = Keys("w")
 GENESIS = make_dev_genesis(4, swarm="w")
@@ -48,7 +49,8 @@ class FailingStore(BlockStore):
 def node(store: BlockStore) -> NodeRuntime:
     config = NodeConfig(robot=0, pgo_interval_s=1e9, pgo_on_finish=False)
     runtime = NodeRuntime(config, GENESIS, crypto.dev_key(0), store, optimiser=optimise)
-    runtime.handle(KEYS.swarm_topic("proximity"), encode_message(ProximityGraph(0.0, ())))
+    key = KEYS.swarm_topic("proximity")
+    runtime.handle(key, seal(GENESIS, key, ProximityGraph(0.0, ())))
     runtime.drain()
     return runtime
 
@@ -91,11 +93,11 @@ def test_an_own_transaction_is_not_gossiped_before_it_is_persisted(tmp_path: Pat
             (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), "d0",
         )  # fmt: skip
         with pytest.raises(StoreError):
-            runtime.handle(KEYS.robot(0, "sensor"), encode_message(msg))
+            runtime.handle(KEYS.robot(0, "sensor"), seal(GENESIS, KEYS.robot(0, "sensor"), msg))
         tx_key = KEYS.robot(0, "tx")
         assert [a for a in runtime.drain() if isinstance(a, Publish) and a.key == tx_key] == []
         store.fail_mempool = False
-        runtime.handle(KEYS.robot(0, "sensor"), encode_message(msg))
+        runtime.handle(KEYS.robot(0, "sensor"), seal(GENESIS, KEYS.robot(0, "sensor"), msg))
         published = [a for a in runtime.drain() if isinstance(a, Publish) and a.key == tx_key]
         stored = {tx.encode() for tx in store.load_mempool()}
         assert len(published) == 2  # the first goes out with the write that persisted it

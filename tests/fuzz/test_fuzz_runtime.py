@@ -1,7 +1,8 @@
 """``NodeRuntime`` on hostile input: never raises, counts every drop by reason, changes nothing.
 
 Every key a node subscribes to (and a few it does not) gets random bytes, byte-level mutations of
-a valid payload of that key, hostile JSON and re-signed structured forgeries. For a payload that
+a valid payload of that key (the simulator's topics: sealed by its key, ``node.sealed``), hostile
+JSON and re-signed structured forgeries. For a payload that
 an independent oracle (the decoder, or a fresh ``Ledger``) refuses, exactly one
 ``dropped:<reason>`` counter grows, with a reason of the key's family, and the ledger head, the
 state root and the mempool are untouched. The sync queryable and sync replies get the same
@@ -11,7 +12,6 @@ treatment.
 from __future__ import annotations
 
 import dataclasses
-import json
 from typing import Any
 
 import pytest
@@ -39,14 +39,16 @@ from contracts import LoopClosureProposal
 from node import crypto
 from node.block import Block, BlockHeader
 from node.codec import encode_proposal
-from node.errors import DecodeError
+from node.errors import DecodeError, Unauthenticated
 from node.keys import Keys
 from node.ledger import INVALID, ORPHAN, Ledger
 from node.mapping.pgo import optimise
-from node.messages import decode_message
+from node.messages import ControlCommand, decode_message
 from node.runtime import NodeConfig, NodeRuntime
+from node.sealed import SealVerifier
 from node.transaction import Transaction, TxKind
 from node.wire import HeadAnnouncement, PoseGraphChunk, SyncRequest, decode_sync_reply
+from tests.sealing import dev_sealer
 
 KEYS = Keys(SWARM)
 ME = 0
@@ -76,10 +78,10 @@ def new_drops(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
 
 
 FAMILIES = {
-    "clock": ("dropped:decode:clock", "dropped:clock_backwards"),
-    "proximity": ("dropped:decode:proximity",),
-    "control": ("dropped:decode:control",),
-    "sensor": ("dropped:decode:sensor", "dropped:sensor:"),
+    "clock": ("dropped:decode:clock", "dropped:clock_backwards", "dropped:auth:clock:"),
+    "proximity": ("dropped:decode:proximity", "dropped:auth:proximity:"),
+    "control": ("dropped:decode:control", "dropped:auth:control:"),
+    "sensor": ("dropped:decode:sensor", "dropped:sensor:", "dropped:auth:sensor:"),
     "tx": ("dropped:decode:tx", "dropped:tx:"),
     "block": ("dropped:decode:block", "dropped:block:"),
     "head": ("dropped:decode:head", "dropped:head:"),
@@ -87,16 +89,20 @@ FAMILIES = {
 }
 
 
-def oracle_refuses(topic: str, payload: bytes) -> bool:
+VERIFIER = SealVerifier(CHAIN, GENESIS.simulator_key or b"")
+
+
+def oracle_refuses(topic: str, payload: bytes, key: str = "") -> bool:
     """True when the payload must be dropped whatever the node's state (independent check)."""
     try:
+        if topic in ("clock", "proximity", "sensor", "control"):
+            payload = VERIFIER.body(key, payload)
         if topic in ("clock", "proximity", "sensor"):
             msg = decode_message(payload)
             expected = {"clock": "clock", "proximity": "proximity"}.get(topic)
             return expected is not None and expected != msg.TYPE
         if topic == "control":
-            doc = json.loads(payload)
-            return not (isinstance(doc, dict) and doc.get("command") == "finish")
+            return not isinstance(decode_message(payload), ControlCommand)
         if topic == "head":
             return HeadAnnouncement.decode(payload).chain_id != CHAIN
         if topic == "posegraph":
@@ -105,7 +111,7 @@ def oracle_refuses(topic: str, payload: bytes) -> bool:
                 return False  # a relay of our own chunk: ignored, not an error
             key = GENESIS.public_key(chunk.owner)
             return chunk.chain_id != CHAIN or key is None or not chunk.verify(key)
-    except (DecodeError, ValueError, RecursionError):
+    except (DecodeError, Unauthenticated, ValueError, RecursionError):
         return True
     return True  # tx and block: every mutation of a signed payload must be refused
 
@@ -114,7 +120,7 @@ def check(node: NodeRuntime, key: str, payload: bytes, topic: str) -> None:
     """Feed one publication and check the invariants (see module docstring)."""
     before, counted = snapshot(node), drops(node)
     node.handle(key, payload)  # must never raise
-    if not oracle_refuses(topic, payload):
+    if not oracle_refuses(topic, payload, key):
         return
     grown = new_drops(counted, drops(node))
     assert list(grown.values()) == [1], (topic, grown)
@@ -133,11 +139,18 @@ TOPIC_KEYS = {
     "head": [KEYS.robot(r, "head") for r in (2, 40000)],
     "posegraph": [KEYS.robot(r, "posegraph") for r in (1, 3)],
 }
+SEALER = dev_sealer(GENESIS)
+SENSOR = KEYS.robot(ME, "sensor")
 VALID = {
-    "clock": [MESSAGES["clock"]],
-    "proximity": [MESSAGES["proximity"]],
-    "control": [CONTROL],
-    "sensor": [MESSAGES[m] for m in ("keyframe", "scene", "loop_closure")],
+    "clock": [SEALER.seal_body(KEYS.swarm_topic("clock"), MESSAGES["clock"])],
+    "proximity": [SEALER.seal_body(KEYS.swarm_topic("proximity"), MESSAGES["proximity"])],
+    "control": [
+        SEALER.seal(KEYS.swarm_topic("control"), ControlCommand("finish", 12.5, 1.0)),
+        SEALER.seal_body(KEYS.swarm_topic("control"), CONTROL),  # an unknown command, sealed
+    ],
+    "sensor": [
+        SEALER.seal_body(SENSOR, MESSAGES[m]) for m in ("keyframe", "scene", "loop_closure")
+    ],
     "tx": [BINARY["tx"]],
     "block": [BINARY["block"]],
     "head": [BINARY["head"]],

@@ -21,6 +21,7 @@ from typing import Any
 
 import pytest
 
+from bftslam.credentials import SIMULATOR_KEY_FILE, finish_command, run_sealer
 from bftslam.run_config import NodeArgs
 from bftslam.swarm import Supervisor, SwarmOptions, free_port, prepare
 from contracts import LoopClosureProposal
@@ -136,7 +137,7 @@ class Watcher:
     def _on_clock(self, key: str, payload: bytes) -> None:
         try:
             self.sim_t = max(self.sim_t, float(json.loads(payload)["t"]))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, RecursionError):
             return  # our own garbage on the clock
 
     def storm(self, stop: threading.Event, samples: dict[str, bytes]) -> None:
@@ -195,6 +196,7 @@ def test_swarm_survives_a_garbage_storm(tmp_path: Path) -> None:
             supervisor.start(f"node{robot}", argv + client)
         wait_for(lambda: len(watcher.statuses) == ROBOTS, 60, supervisor, "the nodes")
         sim_argv = ["simulate", "--swarm", SWARM, "--scenario", str(scenario), "--seed", "3"]
+        sim_argv += ["--genesis", str(genesis_path), "--key", str(keys_dir / SIMULATOR_KEY_FILE)]
         sim_argv += ["--duration", str(DURATION_S), "--speed", str(SPEED)]
         sim = supervisor.start("simulator", sim_argv + client)
         wait_for(lambda: watcher.sim_t > 10.0, 30, supervisor, "the simulator")
@@ -211,7 +213,8 @@ def test_swarm_survives_a_garbage_storm(tmp_path: Path) -> None:
         assert set(alive.values()) == {None}, alive
         with watcher.lock:
             watcher.statuses.clear()
-        transport.publish(keys.swarm_topic("control"), json.dumps({"command": "finish"}).encode())
+        sealer = run_sealer(genesis_path, keys_dir)
+        transport.publish(*finish_command(keys, sealer, watcher.sim_t, 0.0))
         wait_for(
             lambda: (
                 len(watcher.statuses) == ROBOTS
@@ -266,10 +269,11 @@ def test_swarm_survives_a_garbage_storm(tmp_path: Path) -> None:
             "decode:block",
             "decode:head",
             "decode:posegraph",
-            "decode:clock",
-            "decode:proximity",
-            "decode:control",
-            "decode:sensor",
+            # what the simulator plays is refused before it is parsed: it carries no seal
+            "auth:clock:unsigned",
+            "auth:proximity:unsigned",
+            "auth:control:unsigned",
+            "auth:sensor:unsigned",
             "decode:sync_request",
         ):
             assert dropped.get(reason, 0) > 0, (robot, reason, dropped)

@@ -32,11 +32,16 @@ def test_genesis_from_key_files(tmp_path: Path) -> None:
         path = tmp_path / f"{r}.json"
         assert cli.main(["keygen", "--robot", str(r), "--out", str(path)]) == 0
         keys.append(str(path))
+    sim = tmp_path / "sim.json"
+    assert cli.main(["keygen", "--simulator", "--out", str(sim)]) == 0
+    assert sim.stat().st_mode & 0o777 == 0o600
     out = tmp_path / "g.json"
     args = ["genesis", "--out", str(out), "--keys", *keys, "--swarm", "lab", "--stake", "3"]
-    assert cli.main(args) == 0
+    assert cli.main(args) == 2  # nodes could not authenticate their sensors
+    assert cli.main([*args, "--simulator-key", str(sim)]) == 0
     g = load_genesis(out)
     assert g.authority_ids == (1, 3) and g.swarm == "lab" and g.contract_params.stake == 3
+    assert g.simulator_key == crypto.public_key(crypto.load_simulator_key_file(sim))
 
 
 def test_genesis_dev_robots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -49,6 +54,8 @@ def test_genesis_dev_robots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert g.n == 5 and g.signer_limit == 2 and g.block_period_s == 1.5
     key = crypto.load_key_file(kd / "robot-4.json")
     assert key.insecure_dev_key and key.private_key == crypto.dev_key(4)
+    assert crypto.load_simulator_key_file(kd / "simulator.json") == crypto.dev_simulator_key()
+    assert g.simulator_key == crypto.public_key(crypto.dev_simulator_key())
 
 
 def test_genesis_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

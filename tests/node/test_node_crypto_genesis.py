@@ -61,7 +61,7 @@ def test_genesis_defaults_and_hash() -> None:
     assert g.genesis_hash == genesis4().genesis_hash
     assert g.genesis_hash != genesis4(block_period_s=4.0).genesis_hash
     assert g.genesis_hash != genesis4(contract_params=ContractParams(stake=2)).genesis_hash
-    shuffled = Genesis("test", tuple(reversed(g.authorities)))
+    shuffled = Genesis("test", tuple(reversed(g.authorities)), simulator_key=g.simulator_key)
     assert shuffled.authorities == g.authorities and shuffled.genesis_hash == g.genesis_hash
 
 

@@ -13,10 +13,11 @@ from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
-from node.messages import KeyframeMsg, ProximityGraph, encode_message
+from node.messages import KeyframeMsg, ProximityGraph
 from node.runtime import NodeConfig, NodeRuntime, own_odometry, pose_graph_relay
 from node.store import BlockStore
 from node.wire import MAX_CHUNK_KEYFRAMES, PoseGraphChunk
+from tests.sealing import seal
 
 KEYS = Keys("g")
 GENESIS = make_dev_genesis(4, swarm="g")
@@ -28,7 +29,8 @@ BYZ = 1
 def node(store: BlockStore | None = None) -> NodeRuntime:
     config = NodeConfig(robot=0, pgo_interval_s=1e9, pgo_on_finish=False)
     runtime = NodeRuntime(config, GENESIS, crypto.dev_key(0), store, optimiser=optimise)
-    runtime.handle(KEYS.swarm_topic("proximity"), encode_message(ProximityGraph(0.0, ())))
+    key = KEYS.swarm_topic("proximity")
+    runtime.handle(key, seal(GENESIS, key, ProximityGraph(0.0, ())))
     runtime.drain()
     return runtime
 
@@ -81,7 +83,7 @@ def test_keyframes_held_per_robot_are_capped(monkeypatch: pytest.MonkeyPatch) ->
 
 def keyframe(k: int) -> bytes:
     msg = KeyframeMsg(0, k, float(k), (0.5 * k, 0.0, 0.0), STEP[0], COVARIANCE)
-    return encode_message(msg)
+    return seal(GENESIS, KEYS.robot(0, "sensor"), msg)
 
 
 def test_a_keyframe_far_beyond_our_chain_is_refused(tmp_path: Path) -> None:

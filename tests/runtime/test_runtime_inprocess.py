@@ -12,9 +12,10 @@ from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
-from node.messages import ClockTick, ProximityGraph, encode_message
+from node.messages import ClockTick, ProximityGraph
 from node.runtime import NodeConfig, NodeRuntime, Publish
 from simulator.scenario import default_scenario
+from tests.sealing import dev_sealer, seal
 
 # Everyone in radio range and a short run: loop closures form within minutes.
 DENSE = default_scenario().with_overrides(comm_range=100.0, duration_s=600.0)
@@ -118,7 +119,8 @@ def test_proximity_filter_drops_peers_out_of_range():
     head = next(a for a in other.drain() if isinstance(a, Publish) and a.key.endswith("/head"))
     node.handle(head.key, head.payload)
     assert node.counters["dropped:out_of_range"] == 1
-    node.handle(keys.swarm_topic("proximity"), encode_message(ProximityGraph(1.0, ((1, 2),))))
+    key = keys.swarm_topic("proximity")
+    node.handle(key, seal(node.genesis, key, ProximityGraph(1.0, ((1, 2),))))
     node.handle(head.key, head.payload)
     assert node.counters["dropped:out_of_range"] == 1
     unfiltered = make_node(proximity_filter=False)
@@ -147,12 +149,15 @@ def test_malformed_gossip_is_counted_and_changes_nothing(topic, payload):
 def test_bad_clock_and_control_are_dropped():
     node = make_node()
     keys = Keys("t")
-    node.handle(keys.swarm_topic("clock"), encode_message(ClockTick(10.0, 1.0)))
-    node.handle(keys.swarm_topic("clock"), encode_message(ClockTick(5.0, 1.0)))
-    node.handle(keys.swarm_topic("clock"), b"{not json")
-    node.handle(keys.swarm_topic("control"), b'{"command": "explode"}')
+    clock, control = keys.swarm_topic("clock"), keys.swarm_topic("control")
+    node.handle(clock, seal(node.genesis, clock, ClockTick(10.0, 1.0)))
+    node.handle(clock, seal(node.genesis, clock, ClockTick(5.0, 1.0)))
+    node.handle(clock, b"{not json")
+    node.handle(control, b'{"command": "explode"}')
+    node.handle(control, dev_sealer(node.genesis).seal_body(control, b'{"command":"explode"}'))
     assert node.now == 10.0
     assert node.counters["dropped:clock_backwards"] == 1
-    assert node.counters["dropped:decode:clock"] == 1
+    assert node.counters["dropped:auth:clock:unsigned"] == 1
+    assert node.counters["dropped:auth:control:unsigned"] == 1
     assert node.counters["dropped:decode:control"] == 1
     assert not node.finished

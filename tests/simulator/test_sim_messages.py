@@ -133,7 +133,7 @@ def _bytes(obj: Any) -> bytes:
         (_bytes({"type": "clock", "v": True, "t": 0.0, "speed": 1.0}), "unsupported version"),
         (_bytes({"type": "clock", "v": 1, "t": 0.0}), "missing field"),
         (_bytes({"type": "clock", "v": 1, "t": 0.0, "speed": 1.0, "x": 1}), "unknown field"),
-        (_bytes({"type": "clock", "v": 1, "t": -1.0, "speed": 1.0}), "t must be >= 0"),
+        (_bytes({"type": "clock", "v": 1, "t": -1.0, "speed": 1.0}), "t must be in [0,"),
         (_bytes({"type": "clock", "v": 1, "t": 0.0, "speed": 0}), "speed must be > 0"),
         (_bytes({"type": "clock", "v": 1, "t": "0", "speed": 1}), "t must be a number"),
         (_bytes({"type": "clock", "v": 1, "t": 1e400, "speed": 1}), "non-finite"),

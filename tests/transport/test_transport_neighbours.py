@@ -9,11 +9,12 @@ from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
-from node.messages import ClockTick, ProximityGraph, encode_message
+from node.messages import ClockTick, ProximityGraph
 from node.runtime import Listen, NodeConfig, NodeRuntime, Publish
 from node.transport.memory import MemoryBus
 from node.transport.neighbours import NeighbourSubscriptions
 from simulator.scenario import load_scenario
+from tests.sealing import seal
 
 KEYS = Keys("t")
 
@@ -89,8 +90,11 @@ def make_node(robot: int, **config: object) -> NodeRuntime:
     )
 
 
+GENESIS = make_dev_genesis(4, swarm="t")
+
+
 def proximity(*edges: tuple[int, int]) -> bytes:
-    return encode_message(ProximityGraph(1.0, tuple(edges)))
+    return seal(GENESIS, KEYS.swarm_topic("proximity"), ProximityGraph(1.0, tuple(edges)))
 
 
 def test_the_runtime_asks_for_its_neighbours_gossip_and_meets_them_a_tick_later() -> None:
@@ -98,7 +102,9 @@ def test_the_runtime_asks_for_its_neighbours_gossip_and_meets_them_a_tick_later(
     assert not any("*" in expr for expr in node.subscriptions())
     node.handle(KEYS.swarm_topic("proximity"), proximity((0, 1), (1, 2), (2, 3)))
     assert node.drain() == [Listen(frozenset({0, 2}))]
-    node.handle(KEYS.swarm_topic("clock"), encode_message(ClockTick(1.0, 1.0)))
+    node.handle(
+        KEYS.swarm_topic("clock"), seal(GENESIS, KEYS.swarm_topic("clock"), ClockTick(1.0, 1.0))
+    )
     heads = [a for a in node.drain() if isinstance(a, Publish) and a.key.endswith("/head")]
     assert len(heads) >= 2  # the rendezvous with 0 and 2 (and the periodic announcement)
     node.handle(KEYS.swarm_topic("proximity"), proximity((0, 1), (1, 2), (2, 3)))
