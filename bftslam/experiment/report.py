@@ -123,6 +123,9 @@ def write_report(suite: Suite, result: SuiteResult, figures: Sequence[Path], out
     scale = [r for r in rows if r.get("study") == "scale"]
     if scale:
         lines += _scale_section(scale)
+    for study in sorted({str(r.get("study")) for r in rows} - _REPORTED_STUDIES):
+        # Any other study (a dataset replay, a user's grid): one row per attack, every mode.
+        lines += _attacks_section([r for r in rows if r.get("study") == study], f"`{study}`")
     if figures:
         lines += ["## Figures", ""]
         lines += [f"![{p.stem}](figures/{p.name})" for p in figures]
@@ -130,6 +133,18 @@ def write_report(suite: Suite, result: SuiteResult, figures: Sequence[Path], out
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+_REPORTED_STUDIES = {
+    "byzantine",
+    "security_levels",
+    "collusion",
+    "chance",
+    "attacks",
+    "near_gate",
+    "scale",
+}
+"""Studies with a section of their own; every other study gets the per-attack table."""
 
 
 def _suite_cpu(rows: Sequence[Row]) -> float:

@@ -42,6 +42,10 @@ DEFAULT_LOOP_CLOSURE_SIGMAS: tuple[float, float, float] = (0.05, 0.05, 0.01)
 PRIOR_SIGMAS: tuple[float, float, float] = (1e-6, 1e-6, 1e-6)
 """The anchor prior (or each robot's initial-pose prior): effectively a fixed frame."""
 
+WEAK_PRIOR_SIGMAS: tuple[float, float, float] = (10.0, 10.0, 3.0)
+"""With GNC, each non-anchor robot's keyframe 0 at its initial guess: a vague prior that keeps a
+robot whose every loop closure GNC weighs out determinate."""
+
 GNC_STEP = 2.0
 """Factor by which GNC moves its control parameter towards the non-convex loss per outer step."""
 
@@ -78,6 +82,7 @@ class NoiseModels:
             np.asarray(DEFAULT_LOOP_CLOSURE_SIGMAS)
         )
         self.prior = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(PRIOR_SIGMAS))
+        self.weak_prior = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(WEAK_PRIOR_SIGMAS))
 
     def gaussian(self, covariance: Matrix3) -> Any:
         """``noiseModel.Gaussian.Covariance`` of a 9-float row-major covariance (unchecked)."""
@@ -254,6 +259,8 @@ def optimise(
     used = [(i, lc) for i, lc in candidates if lc.sender in origins and lc.receiver in origins]
     used_indices = {i for i, _ in used}
 
+    weighed = robust == "gnc" and bool(used_indices - set(known_inliers))
+    # weighed: GNC weighs some loop closure (else the solve is plain LM)
     factors = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     known_factors: list[int] = []
@@ -263,6 +270,13 @@ def optimise(
         if initial_poses is not None or robot == anchor_robot:
             known_factors.append(int(factors.size()))
             factors.add(gtsam.PriorFactorPose2(key0, to_gtsam(origin), noise.prior))
+        elif weighed:
+            # GNC may weigh every loop closure of a robot out (e.g. all of an attacker's): the
+            # robot would then float and the linear system be singular. A vague prior at its
+            # initial guess (WEAK_PRIOR_SIGMAS, ~1e-4 of a loop closure's information) keeps it
+            # determinate without moving anything that is constrained.
+            known_factors.append(int(factors.size()))
+            factors.add(gtsam.PriorFactorPose2(key0, to_gtsam(origin), noise.weak_prior))
         for kf, dr in graph.dead_reckoning(robot).items():
             values.insert(vertex_key(robot, kf), to_gtsam(se2_compose(origin, dr)))
         for edge in graph.odometry_edges(robot):

@@ -233,3 +233,27 @@ def test_replaying_a_memoised_simulation_equals_stepping_a_new_one():
             r: n.ledger.head.hash for r, n in b.nodes.items()
         }
         assert a.simulation.keyframe_ground_truth == b.simulation.keyframe_ground_truth
+
+
+def test_secured_gnc_keeps_robots_whose_every_loop_closure_it_weighs_out():
+    # Thesis scenario, 900 s, robots 6 and 7 constant-world:9: GNC weighed out every closure of
+    # robot 6, which then floated, and GTSAM raised "indeterminate linear system" for the
+    # secured map (the whole run failed). A vague prior per robot keeps the solve determinate.
+    from simulator.scenario import load_scenario
+
+    run = RunSpec(
+        suite="test",
+        study="byzantine",
+        scenario=load_scenario("thesis"),
+        robots=8,
+        byzantine=2,
+        attack="constant-world:9",
+        seed=1,
+        modes=("gnc", "secured"),
+        duration_s=900.0,
+    )
+    outcome = run_one(run)
+    for mode in ("gnc", "secured"):
+        summary = outcome.summaries[mode]
+        assert summary.estimate_converged is True
+        assert summary.ape_honest.rmse is not None and summary.ape_honest.rmse < 0.3
