@@ -51,7 +51,7 @@ pytestmark = pytest.mark.integration
 ROBOTS = 4
 DURATION_S = 240.0
 SPEED = 8.0
-SWARM = "live"
+SWARM = "swarm"  # bftslam swarm's own id
 FORGED_SCENE = "forged-scene"
 COV = (0.0025, 0.0, 0.0, 0.0, 0.0025, 0.0, 0.0, 0.0, 1e-4)
 RATE_HZ = 20.0
@@ -60,7 +60,7 @@ RATE_HZ = 20.0
 def launch(out: Path) -> subprocess.Popen[bytes]:
     argv = [
         sys.executable, "-m", "bftslam", "swarm", "--robots", str(ROBOTS), "--byzantine", "0",
-        "--duration", str(DURATION_S), "--speed", str(SPEED), "--seed", "5", "--swarm", SWARM,
+        "--duration", str(DURATION_S), "--speed", str(SPEED), "--seed", "5",
         "--scenario", "demo", "--no-dashboard", "--out", str(out),
     ]  # fmt: skip
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -97,8 +97,12 @@ def last_counters(out: Path) -> dict[int, dict[str, int]]:
     counters: dict[int, dict[str, int]] = {}
     for topic, _, record in read_run(out / "run.mcap"):
         parts = topic.split("/")
-        if len(parts) == 5 and parts[4] == "status" and isinstance(record.get("counters"), dict):
-            counters[int(parts[3])] = record["counters"]
+        if len(parts) == 5 and parts[4] == "status":
+            raw = record.get("counters")  # recorded as [{"name": ..., "count": ...}, ...]
+            if isinstance(raw, list):
+                counters[int(parts[3])] = {c["name"]: c["count"] for c in raw}
+            elif isinstance(raw, dict):
+                counters[int(parts[3])] = raw
     return counters
 
 
