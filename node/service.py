@@ -31,8 +31,8 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-from node.errors import DecodeError
-from node.messages import ProximityGraph, decode_message
+from node.errors import NodeError
+from node.messages import ProximityGraph
 from node.runtime import NodeRuntime, Publish, Request
 from node.runtime.proximity import neighbours_in
 from node.transport.base import IncomingQuery
@@ -130,6 +130,7 @@ class NodeService:
             transport, runtime.peer_subscriptions, self._on_peer_sample
         )
         self._graph = b""
+        self._proximity_key = runtime.keys.swarm_topic("proximity")
         self._graph_arrived = threading.Event()
 
     def _on_sample(self, key: str, payload: bytes) -> None:
@@ -151,10 +152,10 @@ class NodeService:
             if not self._graph_arrived.wait(0.2):
                 continue
             self._graph_arrived.clear()
-            try:
-                graph = decode_message(self._graph)
-            except DecodeError:
-                continue  # the runtime counts it when its turn comes
+            try:  # only the simulator's sealed graphs steer the subscriptions (node.sealed)
+                graph = self.runtime.ctx.sealed.open(self._proximity_key, self._graph)
+            except NodeError:
+                continue  # unsigned, forged or malformed: the runtime counts it in its turn
             if not isinstance(graph, ProximityGraph) or graph.t < last_t:
                 continue
             last_t = graph.t

@@ -9,7 +9,7 @@ from node import crypto
 from node.genesis import make_dev_genesis
 from node.keys import Keys
 from node.mapping.pgo import optimise
-from node.messages import ClockTick, ProximityGraph
+from node.messages import ClockTick, ProximityGraph, encode_message
 from node.runtime import Listen, NodeConfig, NodeRuntime, Publish
 from node.transport.memory import MemoryBus
 from node.transport.neighbours import NeighbourSubscriptions
@@ -148,3 +148,53 @@ def test_an_in_process_run_delivers_nothing_out_of_range_and_still_validates() -
     assert sum(n.counters["neighbour_changes"] for n in result.nodes.values()) > 8
     validated = len(result.nodes[0].ledger.state.contract.validated_indices())
     assert validated > 0
+
+
+class FakeTransport:
+    """Records the node service's declarations (no Zenoh needed for the follower's logic)."""
+
+    def __init__(self) -> None:
+        self.subscribed: list[str] = []
+
+    def subscribe(self, key_expr: str, on_sample: object) -> object:
+        self.subscribed.append(key_expr)
+        transport = self
+
+        class Sub:
+            def undeclare(self) -> None:
+                transport.subscribed.remove(key_expr)
+
+        return Sub()
+
+
+def test_the_node_process_follows_only_graphs_the_simulator_sealed() -> None:
+    import threading
+    import time
+
+    from bftslam.inprocess import dev_sealer
+    from node.service import NodeService
+
+    node = make_node(1)
+    transport = FakeTransport()
+    service = NodeService(node, transport)  # type: ignore[arg-type]
+    key = KEYS.swarm_topic("proximity")
+    stop = threading.Event()
+    follower = threading.Thread(target=service._follow_graphs, args=(stop,), daemon=True)
+    follower.start()
+    try:
+        outsider = encode_message(ProximityGraph(1.0, ((1, 2),)))  # unsealed
+        service._on_proximity(key, outsider)
+        time.sleep(0.5)
+        assert service.neighbours.peers == frozenset() and transport.subscribed == []
+        sealed = dev_sealer(node.genesis).seal(key, ProximityGraph(2.0, ((0, 1), (1, 2))))
+        service._on_proximity(key, sealed)
+        deadline = time.monotonic() + 5
+        while service.neighbours.peers != {0, 2} and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert service.neighbours.peers == {0, 2}
+        assert sorted(transport.subscribed) == sorted(
+            node.peer_subscriptions(0) + node.peer_subscriptions(2)
+        )
+    finally:
+        stop.set()
+        follower.join(5)
