@@ -255,6 +255,8 @@ def test_swarm_survives_a_garbage_storm(tmp_path: Path) -> None:
     heads = set()
     for robot, status in sorted(finals.items()):
         counters = status["counters"]
+        if isinstance(counters, list):  # the status document's form: [{"name", "count"}, ...]
+            counters = {c["name"]: c["count"] for c in counters}
         dropped = {k[len("dropped:") :]: v for k, v in counters.items() if k.startswith("dropped:")}
         report["nodes"][robot] = {
             "dropped_total": sum(dropped.values()),
