@@ -128,7 +128,8 @@ def select_loop_closures(
     """The loop closures ``mode`` lets into a map, and the indices of those it trusts.
 
     ``secured``: the contract's validated loop closures (the known inliers, indices
-    ``0..v-1``), then its pending ones, none of a ``flagged`` sender. ``contract-only``: the
+    ``0..v-1``), then its pending ones and those still in ``mempool``, none of a ``flagged``
+    sender. ``contract-only``: the
     validated ones. ``unsecured`` and ``gnc``: every proposal (on chain and not refused, or
     refused only by the contract's negative evidence, then ``mempool``). Pure: nodes and the
     dataset replay (``bftslam.experiment.dataset``) share it.
@@ -144,7 +145,10 @@ def select_loop_closures(
             for r in kept
             if r.status is Status.PENDING and r.proposal.edge_key not in keys
         )
-        return [*validated, *pending], set(range(len(validated)))
+        keys |= {p.edge_key for p in pending}
+        # Proposals still in the mempool are pending too (the newest keyframes' closures).
+        waiting = _unique(p for p in mempool if p.sender not in flagged and p.edge_key not in keys)
+        return [*validated, *pending, *waiting], set(range(len(validated)))
     proposals = [r.proposal for r in contract.records if r.measured]
     return _unique([*proposals, *mempool]), set()
 

@@ -64,7 +64,9 @@ def test_secured_mode_trusts_validated_weighs_pending_and_leaves_out_flagged(
     proposals, inliers = node.local_map.map_inputs("secured")
     assert proposals[: len(validated)] == validated
     assert inliers == set(range(len(validated)))
-    assert {p.edge_key for p in proposals[len(validated) :]} == {p.edge_key for p in pending}
+    mempool = {tx.proposal().edge_key for tx in node.ledger.mempool_transactions()}
+    weighed = {p.edge_key for p in proposals[len(validated) :]}
+    assert {p.edge_key for p in pending} <= weighed <= {p.edge_key for p in pending} | mempool
     assert not {p.edge_key for p in refused} & {p.edge_key for p in proposals}
     assert node.usable_loop_closures("contract-only") == validated
     estimate, _ = node.optimise_map("secured")
