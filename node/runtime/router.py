@@ -20,8 +20,10 @@ replies of our keyframe log) is opened with ``NodeContext.sealed`` (``node.seale
 unsigned, signed by another key or badly signed is dropped and counted as
 ``dropped:auth:<topic>:<reason>``. Peers' gossip carries its own signatures (transactions,
 blocks, chunks), checked where it is handled. Ranges are validated at this edge: a clock tick
-must move forward by at most ``NodeConfig.max_clock_step_s`` after the first; a proximity graph
-older than the latest is stale.
+must move forward by at most ``NodeConfig.max_clock_step_s`` after the first, unless the next
+sealed tick confirms the jump (a node cut off from the simulator for longer than one step
+catches up; one stray far-future tick is dropped); a proximity graph older than the latest is
+stale.
 
 Routing: swarm topics (``clock``, ``proximity``, ``control``) are handled here; our own
 ``sensor`` goes to ``OwnOdometry`` (keyframes) and ``Proposer`` (measurements); a peer's
@@ -125,6 +127,9 @@ class NodeRuntime:
         self.config, self.robot, self.genesis, self.keys = config, ctx.robot, genesis, ctx.keys
         self.ledger, self.counters = ledger, ctx.counters
         self.clock_seen = False
+        self.clock_jump_to: float | None = None
+        """The time of the last tick dropped as a jump: a next tick within one step after it
+        confirms the jump (the node was cut off, not lied to) and is taken."""
         self.proximity_t = -1.0  # time of the latest proximity graph taken
         self.pose_graph = PoseGraph()
         self.pose_graph.add_robot(config.robot)
@@ -375,9 +380,14 @@ class NodeRuntime:
             if msg.t < ctx.now:
                 ctx.drop("clock_backwards")
                 return
-            if self.clock_seen and msg.t - ctx.now > ctx.config.max_clock_step_s:
-                ctx.drop("clock_jump", f"from {ctx.now:.1f} s to {msg.t:.6g} s")
-                return
+            step = ctx.config.max_clock_step_s
+            if self.clock_seen and msg.t - ctx.now > step:
+                jump_to = self.clock_jump_to
+                if jump_to is None or not jump_to <= msg.t <= jump_to + step:
+                    self.clock_jump_to = msg.t
+                    ctx.drop("clock_jump", f"from {ctx.now:.1f} s to {msg.t:.6g} s")
+                    return
+            self.clock_jump_to = None
             ctx.now = msg.t
             self.clock_seen = True
             if self.proximity.held:

@@ -174,3 +174,17 @@ def test_the_genesis_commits_to_the_simulator_key() -> None:
         Genesis.from_dict({**g.to_dict(), "simulator_key": "zz"})
     with pytest.raises(Exception, match="simulator_key"):
         NodeRuntime(NodeConfig(robot=0), bare, crypto.dev_key(0), optimiser=optimise)
+
+
+def test_a_node_cut_off_for_longer_than_one_step_catches_up_with_the_clock() -> None:
+    """Before: a node that missed the simulator's ticks for more than ``max_clock_step_s`` (a
+    disconnected container) dropped every later tick as a jump and froze for good, which stalled
+    the compose swarm's partition stage. Two consecutive sealed ticks confirm a jump."""
+    runtime = node()
+    runtime.handle(CLOCK, SIM.seal(CLOCK, ClockTick(1.0, 1.0)))
+    step = runtime.config.max_clock_step_s
+    runtime.handle(CLOCK, SIM.seal(CLOCK, ClockTick(1.0 + 2 * step, 1.0)))
+    assert runtime.now == 1.0 and runtime.counters["dropped:clock_jump"] == 1
+    runtime.handle(CLOCK, SIM.seal(CLOCK, ClockTick(1.1 + 2 * step, 1.0)))
+    assert runtime.now == 1.1 + 2 * step
+    assert runtime.counters["dropped:clock_jump"] == 1
