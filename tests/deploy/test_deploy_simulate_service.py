@@ -78,7 +78,8 @@ def test_waits_for_nodes_publishes_run_info_and_runs_past_its_duration(tmp_path:
     run = runs[0]
     assert run["type"] == "run" and run["swarm"] == "svc" and run["robots"] == 8
     assert run["byzantine"] == [6, 7] and run["attack"] == "constant:9"
-    assert run["duration_s"] is None and run["speed"] == 50.0 and "wall_start" in run
+    assert run.get("duration_s") is None  # --forever: no duration (null fields are left out)
+    assert run["speed"] == 50.0 and "wall_start" in run
 
 
 def dev_genesis(tmp_path: Path) -> tuple[Path, Path]:
