@@ -91,9 +91,17 @@ def test_byzantine_proposals_are_never_validated(runs):
 
 
 def test_secured_map_beats_unsecured_with_byzantines(runs):
-    secured = runs["secured"][1]["ape"]["rmse"]
-    unsecured = runs["unsecured"][1]["ape"]["rmse"]
-    assert secured < unsecured / 2
+    """An RMSE counts only next to its coverage (issue 13): an unsecured node whose map stops
+    converging under Byzantine closures publishes no new map, so it is left with a small early
+    map whose RMSE is low (seen: 0.034 m over 14 % of the honest keyframes, against secured's
+    0.089 m over 83 %). Secured must cover at least as much, and be twice as accurate or cover
+    twice as much."""
+    secured, unsecured = runs["secured"][1], runs["unsecured"][1]
+    s_cov = secured["coverage"]["honest_keyframes_in_map"]
+    u_cov = unsecured["coverage"]["honest_keyframes_in_map"]
+    assert s_cov >= u_cov
+    s_rmse, u_rmse = secured["ape_honest"]["rmse"], unsecured["ape_honest"]["rmse"]
+    assert s_rmse < u_rmse / 2 or s_cov >= 2 * u_cov
 
 
 def test_recording_round_trips(runs):
