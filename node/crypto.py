@@ -213,6 +213,12 @@ def load_simulator_key_file(path: str | Path) -> bytes:
         raise KeyFileError(f"{path}: not valid JSON") from None
     if not isinstance(data, dict) or data.get("role") != SIMULATOR_ROLE:
         raise KeyFileError(f"{path}: not a simulator key file (role must be 'simulator')")
+    return _key_pair(path, data)
+
+
+def _key_pair(path: str | Path, data: dict[str, Any]) -> bytes:
+    """The seed of a key file's hex ``public_key``/``private_key`` pair, checked for size and
+    for matching; ``KeyFileError`` naming the file otherwise."""
     try:
         pub = bytes.fromhex(str(data["public_key"]))
         seed = bytes.fromhex(str(data["private_key"]))
@@ -240,18 +246,8 @@ def load_key_file(path: str | Path) -> KeyFile:
     robot = data.get("robot")
     if isinstance(robot, bool) or not isinstance(robot, int) or not 0 <= robot <= 0xFFFF:
         raise KeyFileError(f"{path}: 'robot' must be an integer in 0..65535")
-    try:
-        pub = bytes.fromhex(str(data["public_key"]))
-        seed = bytes.fromhex(str(data["private_key"]))
-    except KeyError as exc:
-        raise KeyFileError(f"{path}: missing field {exc}") from exc
-    except ValueError as exc:
-        raise KeyFileError(f"{path}: keys must be hex strings") from exc
-    if len(pub) != PUBLIC_KEY_SIZE or len(seed) != SEED_SIZE:
-        raise KeyFileError(f"{path}: keys must be 32 bytes (64 hex digits)")
-    if public_key(seed) != pub:
-        raise KeyFileError(f"{path}: public_key does not match private_key")
+    seed = _key_pair(path, data)
     insecure = data.get("insecure_dev_key", False)
     if not isinstance(insecure, bool):
         raise KeyFileError(f"{path}: 'insecure_dev_key' must be true or false")
-    return KeyFile(robot, pub, seed, insecure)
+    return KeyFile(robot, public_key(seed), seed, insecure)
